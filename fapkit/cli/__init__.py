@@ -1,0 +1,1 @@
+"""The ``fapkit`` command: ``main.py`` plus one module per subcommand."""
