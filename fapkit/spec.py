@@ -80,7 +80,11 @@ class Fap:
 
     @property
     def direction_vector(self) -> tuple | None:
-        """Unit vector of positive motion (x left, y up, z forward), None for rotations."""
+        """Unit vector of positive motion (x to the face's left, y up, z forward).
+
+        For rotations (AU) it is the direction the front of the eyeball or head turns
+        towards (for head_roll: the top of the head). None for "growing" and "concave upward".
+        """
         return _DIRECTIONS.get(self.direction)
 
     @property

@@ -60,7 +60,13 @@ def main(argv=None) -> int:
         if os.environ.get("FAPKIT_DEBUG"):
             raise
         print(f"fapkit: error: {exc}", file=sys.stderr)
-        return getattr(args, "error_exit_code", 2)
+        return 2
+    except Exception as exc:  # a bug in fapkit: still one line, with a way to see more
+        if os.environ.get("FAPKIT_DEBUG"):
+            raise
+        print(f"fapkit: internal error: {type(exc).__name__}: {exc} "
+              "(run with FAPKIT_DEBUG=1 for the traceback, and please report it)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -1,0 +1,71 @@
+"""``fapkit info FILE``: format, frame rate, frames, duration, FAPs used with min/max, warnings."""
+from __future__ import annotations
+
+
+from .. import spec
+from ._common import print_json, read_with_warnings
+
+
+def register(sub) -> None:
+    p = sub.add_parser("info", help="summarise a FAP stream (.fap text or .fba binary)",
+                       description="Show a FAP stream's format, frame rate, frame count, duration, the "
+                                   "FAPs it uses with their min/max, and any warnings from reading it. "
+                                   "For .fba bitstreams also bit rate, I/P plane counts and fap_quant.")
+    p.add_argument("file", help="a .fap or .fba file (the format is detected from the content)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def summarise(seq, fmt: str, warnings_: list, path=None) -> dict:
+    """The summary ``fapkit info`` prints, as a dict (JSON-ready)."""
+    faps = []
+    for k in seq.faps_used():
+        f = spec.fap(k)
+        col = seq.mask[:, f.index]
+        entry = {"fap": k, "name": f.name, "unit": f.unit or None, "frames": int(col.sum())}
+        if not f.is_high_level:
+            vals = seq.values[col, f.index]
+            entry.update(min=int(vals.min()), max=int(vals.max()))
+        else:
+            arr = seq.viseme if k == 1 else seq.expression
+            used = sorted({int(v) for v in arr[col, 0]} | {int(v) for v in arr[col, 2 if k == 2 else 1]})
+            entry["selected"] = used
+        faps.append(entry)
+    fn = seq.frame_numbers
+    info = {"file": str(path) if path else None, "format": fmt, "name": seq.name, "fps": seq.fps,
+            "frames": len(seq), "first_frame": int(fn[0]) if len(fn) else None,
+            "last_frame": int(fn[-1]) if len(fn) else None, "duration_s": round(seq.duration, 6),
+            "faps": faps, "warnings": warnings_}
+    if fmt == "fba" and path is not None:
+        from ..io import fba
+        info["bitstream"] = fba.stream_info(path)
+    return info
+
+
+def run(args) -> int:
+    seq, fmt, warns = read_with_warnings(args.file)
+    info = summarise(seq, fmt, warns, args.file)
+    if args.json:
+        print_json(info)
+        return 0
+    print(f"{args.file}: {fmt}, {info['frames']} frames at {seq.fps:g} fps, {info['duration_s']:.3f} s"
+          + (f" (frames {info['first_frame']}..{info['last_frame']})" if len(seq) else ""))
+    if seq.name:
+        print(f"  name: {seq.name}")
+    bs = info.get("bitstream")
+    if bs:
+        shown = {k: v for k, v in bs.items() if k not in ("format", "fps", "frames", "duration")}
+        print("  bitstream: " + ", ".join(f"{k} {v}" for k, v in shown.items()))
+    print(f"  {len(info['faps'])} FAPs used:")
+    for e in info["faps"]:
+        if "min" in e:
+            print(f"    {e['fap']:>2} {e['name']:<22} {e['unit']:<5} {e['min']:>8} .. {e['max']:<8} "
+                  f"in {e['frames']} frames")
+        else:
+            print(f"    {e['fap']:>2} {e['name']:<22} selects {e['selected']} in {e['frames']} frames")
+    for w in warns:
+        print(f"  warning: {w}")
+    return 0
+
+
+__all__ = ["register", "run", "summarise"]

@@ -1,0 +1,353 @@
+"""The rasterizer's compiled inner loops (numba), and nothing else.
+
+Everything per pixel or per triangle that Python cannot run fast lives here (DESIGN.md, "one hot
+loop, one place"); ``renderer.py`` prepares arrays with numpy and calls these functions.
+
+Conventions
+-----------
+* Screen coordinates are the camera's pixel coordinates (``fapkit/face/camera.py``, paper eq. 6):
+  ``u = cx - fx x/z``, ``v = cy + fy y/z``, column ``u`` to the right, row ``v`` down, pixel
+  ``(row j, column i)`` sampled at its centre ``(u, v) = (i, j)``.
+* Depth is the distance in front of the camera, ``d = -z_cam > 0``. The z-buffer stores
+  ``1/d``, which is affine in screen space (so it interpolates exactly with screen-space
+  barycentrics); larger is nearer, 0 means empty.
+* Attributes (colour, camera-space normal, UV) are interpolated perspective-correctly:
+  ``a = sum(b_i a_i / d_i) / sum(b_i / d_i)`` with screen-space barycentrics ``b_i``, or in
+  screen space (``a = sum(b_i a_i)``) when ``perspective`` is False.
+* Faces are counter-clockwise seen from outside (the head-model contract); since eq. 6 mirrors
+  the image's vertical axis, a front face is clockwise in (u, v) and its signed area
+  ``(u1-u0)(v2-v0) - (u2-u0)(v1-v0)`` is negative.
+* Pixels on an edge shared by two triangles belong to exactly one of them (a fixed rule on the
+  sign of the edge's gradient), so nothing is drawn twice or left as a crack.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+#: Nearest depth (model units in front of the camera) a vertex may have; triangles with a
+#: vertex nearer than this are dropped rather than clipped (a head is never that close).
+NEAR = 1e-3
+
+
+@njit(cache=True, nogil=True)
+def project(vertices, R, t, fx, fy, cx, cy, screen, inv_depth):
+    """Model points -> pixel coordinates and inverse depth (eq. 6).
+
+    Parameters
+    ----------
+    vertices : float64 (V, 3), model units
+    R : float64 (3, 3), model-to-camera rotation; t : float64 (3,), model units
+    fx, fy, cx, cy : float, pixels
+    screen : float64 (V, 2), output: (u, v) pixels
+    inv_depth : float64 (V,), output: 1 / (distance in front of the camera), 1 / model units;
+        -1 for a vertex nearer than ``NEAR`` (its triangles are not drawn)
+    """
+    for i in range(vertices.shape[0]):
+        x = R[0, 0] * vertices[i, 0] + R[0, 1] * vertices[i, 1] + R[0, 2] * vertices[i, 2] + t[0]
+        y = R[1, 0] * vertices[i, 0] + R[1, 1] * vertices[i, 1] + R[1, 2] * vertices[i, 2] + t[1]
+        z = R[2, 0] * vertices[i, 0] + R[2, 1] * vertices[i, 1] + R[2, 2] * vertices[i, 2] + t[2]
+        d = -z
+        if d < NEAR:
+            screen[i, 0] = 0.0
+            screen[i, 1] = 0.0
+            inv_depth[i] = -1.0
+        else:
+            screen[i, 0] = cx + fx * x / d      # = cx - fx x/z
+            screen[i, 1] = cy - fy * y / d      # = cy + fy y/z
+            inv_depth[i] = 1.0 / d
+
+
+@njit(cache=True, nogil=True)
+def vertex_normals(vertices, faces, R, normals):
+    """Area-weighted vertex normals, rotated into camera coordinates.
+
+    Parameters
+    ----------
+    vertices : float64 (V, 3), model units
+    faces : int32 (F, 3), counter-clockwise seen from outside
+    R : float64 (3, 3), model-to-camera rotation (identity for model-space normals)
+    normals : float32 (V, 3), output: unit normals in camera coordinates (0 for unused vertices)
+    """
+    nv = vertices.shape[0]
+    acc = np.zeros((nv, 3), np.float64)
+    for f in range(faces.shape[0]):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        e1x = vertices[b, 0] - vertices[a, 0]
+        e1y = vertices[b, 1] - vertices[a, 1]
+        e1z = vertices[b, 2] - vertices[a, 2]
+        e2x = vertices[c, 0] - vertices[a, 0]
+        e2y = vertices[c, 1] - vertices[a, 1]
+        e2z = vertices[c, 2] - vertices[a, 2]
+        # The cross product's length is twice the area: area weighting comes for free.
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        for k in (a, b, c):
+            acc[k, 0] += nx
+            acc[k, 1] += ny
+            acc[k, 2] += nz
+    for i in range(nv):
+        x = R[0, 0] * acc[i, 0] + R[0, 1] * acc[i, 1] + R[0, 2] * acc[i, 2]
+        y = R[1, 0] * acc[i, 0] + R[1, 1] * acc[i, 1] + R[1, 2] * acc[i, 2]
+        z = R[2, 0] * acc[i, 0] + R[2, 1] * acc[i, 1] + R[2, 2] * acc[i, 2]
+        n = np.sqrt(x * x + y * y + z * z)
+        if n > 0.0:
+            normals[i, 0] = x / n
+            normals[i, 1] = y / n
+            normals[i, 2] = z / n
+        else:
+            normals[i, 0] = 0.0
+            normals[i, 1] = 0.0
+            normals[i, 2] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def shade_vertices(normals, colors, light, ambient, diffuse, out):
+    """Gouraud lighting at the vertices: ``out = colour * (ambient + diffuse * max(0, n . l))``.
+
+    Parameters
+    ----------
+    normals : float32 (V, 3), unit normals, camera coordinates
+    colors : float32 (V, 3), RGB in [0, 1]
+    light : float64 (3,), unit vector towards the light, camera coordinates
+    ambient, diffuse : float, light intensities (their sum 1 keeps a lit white surface white)
+    out : float32 (V, 3), output: lit RGB (not clipped; the resolve step clips)
+    """
+    for i in range(normals.shape[0]):
+        lam = normals[i, 0] * light[0] + normals[i, 1] * light[1] + normals[i, 2] * light[2]
+        if lam < 0.0:
+            lam = 0.0
+        s = ambient + diffuse * lam
+        out[i, 0] = colors[i, 0] * s
+        out[i, 1] = colors[i, 1] * s
+        out[i, 2] = colors[i, 2] * s
+
+
+@njit(cache=True, nogil=True)
+def _edge_owns(a, b):
+    # Tie-break for pixels exactly on an edge with gradient (a, b): of two triangles sharing an
+    # edge the gradients are opposite, so exactly one of them owns the edge's pixels.
+    return a > 0.0 or (a == 0.0 and b > 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
+                 flags, row0, row1, color_buf, zbuf):
+    cull = (flags & 1) != 0
+    perspective = (flags & 2) != 0
+    use_texture = (flags & 4) != 0
+    per_pixel = (flags & 8) != 0
+    height = color_buf.shape[0]
+    width = color_buf.shape[1]
+    th = texture.shape[0]
+    tw = texture.shape[1]
+    lx, ly, lz = light[0], light[1], light[2]
+    for f in range(faces.shape[0]):
+        i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+        q0, q1, q2 = inv_depth[i0], inv_depth[i1], inv_depth[i2]
+        if q0 <= 0.0 or q1 <= 0.0 or q2 <= 0.0:
+            continue
+        x0, y0 = screen[i0, 0], screen[i0, 1]
+        x1, y1 = screen[i1, 0], screen[i1, 1]
+        x2, y2 = screen[i2, 0], screen[i2, 1]
+        # Negative signed area in (u, v) = counter-clockwise in the world = front face.
+        area = -((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0))
+        if area == 0.0 or area != area:
+            continue
+        if area < 0.0:
+            if cull:
+                continue
+            # Drawing a back face: swap two corners so that the edge functions stay positive.
+            i1, i2 = i2, i1
+            q1, q2 = q2, q1
+            x1, y1, x2, y2 = x2, y2, x1, y1
+            area = -area
+        fxmin = min(x0, min(x1, x2))
+        fxmax = max(x0, max(x1, x2))
+        fymin = min(y0, min(y1, y2))
+        fymax = max(y0, max(y1, y2))
+        if fxmax < 0.0 or fymax < row0 or fxmin > width - 1 or fymin > row1 - 1:
+            continue
+        xmin = max(int(np.ceil(fxmin)), 0)
+        xmax = min(int(np.floor(fxmax)), width - 1)
+        ymin = max(int(np.ceil(fymin)), row0)
+        ymax = min(int(np.floor(fymax)), row1 - 1)
+        if xmin > xmax or ymin > ymax:
+            continue
+        # Edge function E_k(p) for the edge opposite corner k: E(p) = A (px - ax) + B (py - ay).
+        a0, b0 = y2 - y1, -(x2 - x1)
+        a1, b1 = y0 - y2, -(x0 - x2)
+        a2, b2 = y1 - y0, -(x1 - x0)
+        own0 = _edge_owns(a0, b0)
+        own1 = _edge_owns(a1, b1)
+        own2 = _edge_owns(a2, b2)
+        inv_area = 1.0 / area
+        # Per-corner attribute weights: with perspective, a_i / d_i (= a_i q_i); else a_i.
+        if perspective:
+            s0, s1, s2 = q0, q1, q2
+        else:
+            s0, s1, s2 = 1.0, 1.0, 1.0
+        for py in range(ymin, ymax + 1):
+            e0 = a0 * (xmin - x1) + b0 * (py - y1)
+            e1 = a1 * (xmin - x2) + b1 * (py - y2)
+            e2 = a2 * (xmin - x0) + b2 * (py - y0)
+            for px in range(xmin, xmax + 1):
+                inside = ((e0 > 0.0 or (e0 == 0.0 and own0)) and (e1 > 0.0 or (e1 == 0.0 and own1))
+                          and (e2 > 0.0 or (e2 == 0.0 and own2)))
+                if inside:
+                    w0 = e0 * inv_area
+                    w1 = e1 * inv_area
+                    w2 = 1.0 - w0 - w1
+                    q = w0 * q0 + w1 * q1 + w2 * q2
+                    if q > zbuf[py, px]:
+                        zbuf[py, px] = q
+                        c0 = w0 * s0
+                        c1 = w1 * s1
+                        c2 = w2 * s2
+                        norm = 1.0 / (c0 + c1 + c2)
+                        c0 *= norm
+                        c1 *= norm
+                        c2 *= norm
+                        r = c0 * colors[i0, 0] + c1 * colors[i1, 0] + c2 * colors[i2, 0]
+                        g = c0 * colors[i0, 1] + c1 * colors[i1, 1] + c2 * colors[i2, 1]
+                        b = c0 * colors[i0, 2] + c1 * colors[i1, 2] + c2 * colors[i2, 2]
+                        if per_pixel:
+                            nx = c0 * normals[i0, 0] + c1 * normals[i1, 0] + c2 * normals[i2, 0]
+                            ny = c0 * normals[i0, 1] + c1 * normals[i1, 1] + c2 * normals[i2, 1]
+                            nz = c0 * normals[i0, 2] + c1 * normals[i1, 2] + c2 * normals[i2, 2]
+                            nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+                            lam = 0.0
+                            if nn > 0.0:
+                                lam = (nx * lx + ny * ly + nz * lz) / nn
+                            if lam < 0.0:
+                                lam = 0.0
+                            sh = ambient + diffuse * lam
+                            r *= sh
+                            g *= sh
+                            b *= sh
+                        if use_texture:
+                            # UV: u to the right, v up (row 0 of the texture at v = 1), bilinear,
+                            # clamped at the border.
+                            tu = c0 * uvs[i0, 0] + c1 * uvs[i1, 0] + c2 * uvs[i2, 0]
+                            tv = c0 * uvs[i0, 1] + c1 * uvs[i1, 1] + c2 * uvs[i2, 1]
+                            fx_ = min(max(tu, 0.0), 1.0) * (tw - 1)
+                            fy_ = min(max(1.0 - tv, 0.0), 1.0) * (th - 1)
+                            tx0 = int(fx_)
+                            ty0 = int(fy_)
+                            tx1 = min(tx0 + 1, tw - 1)
+                            ty1 = min(ty0 + 1, th - 1)
+                            ax = fx_ - tx0
+                            ay = fy_ - ty0
+                            for ch in range(3):
+                                top = texture[ty0, tx0, ch] * (1.0 - ax) + texture[ty0, tx1, ch] * ax
+                                bot = texture[ty1, tx0, ch] * (1.0 - ax) + texture[ty1, tx1, ch] * ax
+                                tex = (top * (1.0 - ay) + bot * ay) * (1.0 / 255.0)
+                                if ch == 0:
+                                    r *= tex
+                                elif ch == 1:
+                                    g *= tex
+                                else:
+                                    b *= tex
+                        color_buf[py, px, 0] = r
+                        color_buf[py, px, 1] = g
+                        color_buf[py, px, 2] = b
+                e0 += a0
+                e1 += a1
+                e2 += a2
+
+
+@njit(cache=True, nogil=True)
+def rasterize(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
+              flags, color_buf, zbuf):
+    """Draw triangles into a colour buffer with a z-buffer, on one thread.
+
+    Parameters
+    ----------
+    screen : float64 (V, 2), pixel (u, v) of each vertex (from ``project``)
+    inv_depth : float64 (V,), 1 / depth (from ``project``; <= 0 drops the vertex's triangles)
+    faces : int32 (F, 3), vertex indices, counter-clockwise seen from outside
+    colors : float32 (V, 3), RGB in [0, 1] (already lit for Gouraud shading)
+    uvs : float32 (V, 2), texture coordinates in [0, 1] (any (V', 2) array when untextured)
+    texture : uint8 (H_t, W_t, 3), RGB, row 0 at v = 1 (any (1, 1, 3) array when untextured)
+    normals : float32 (V, 3), unit camera-space normals (used for per-pixel shading only)
+    light : float64 (3,), unit vector towards the light, camera coordinates
+    ambient, diffuse : float, light intensities (per-pixel shading)
+    flags : int, bit 0 back-face culling, bit 1 perspective-correct interpolation,
+        bit 2 texture lookup (colour times texel), bit 3 per-pixel (Phong-interpolated) lighting
+    color_buf : float32 (H, W, 3), RGB, written where a triangle is nearest
+    zbuf : float32 (H, W), 1 / depth of the nearest surface so far; 0 where nothing was drawn
+    """
+    _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
+                 flags, 0, color_buf.shape[0], color_buf, zbuf)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def rasterize_parallel(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient,
+                       diffuse, flags, n_bands, color_buf, zbuf):
+    """``rasterize`` split into ``n_bands`` horizontal bands drawn in parallel threads.
+
+    Each band owns its rows of the buffers, so threads never write the same pixel; a triangle
+    crossing bands is set up once per band it touches (cheap next to the pixels).
+    Arguments as ``rasterize``; ``n_bands`` >= 1.
+    """
+    height = color_buf.shape[0]
+    for k in prange(n_bands):
+        r0 = (height * k) // n_bands
+        r1 = (height * (k + 1)) // n_bands
+        _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient,
+                     diffuse, flags, r0, r1, color_buf, zbuf)
+
+
+@njit(cache=True, nogil=True)
+def resolve(color_buf, zbuf, factor, background, opaque, out):
+    """Colour buffer -> 8-bit RGBA image, averaging ``factor`` x ``factor`` blocks.
+
+    Parameters
+    ----------
+    color_buf : float32 (H * factor, W * factor, 3), RGB (clipped to [0, 1] here)
+    zbuf : float32 (H * factor, W * factor), > 0 where a surface was drawn (coverage)
+    factor : int, supersampling factor (1 = none)
+    background : float64 (3,), RGB in [0, 1] of empty samples
+    opaque : bool, True: background fills empty samples and alpha is 255; False: alpha is the
+        covered fraction and RGB the mean of the covered samples only (straight alpha)
+    out : uint8 (H, W, 4), output RGBA
+    """
+    h = out.shape[0]
+    w = out.shape[1]
+    inv_n = 1.0 / (factor * factor)
+    for j in range(h):
+        for i in range(w):
+            r = 0.0
+            g = 0.0
+            b = 0.0
+            cov = 0
+            for dj in range(factor):
+                for di in range(factor):
+                    y = j * factor + dj
+                    x = i * factor + di
+                    if zbuf[y, x] > 0.0:
+                        cov += 1
+                        r += min(max(color_buf[y, x, 0], 0.0), 1.0)
+                        g += min(max(color_buf[y, x, 1], 0.0), 1.0)
+                        b += min(max(color_buf[y, x, 2], 0.0), 1.0)
+            if opaque:
+                empty = factor * factor - cov
+                r = (r + empty * background[0]) * inv_n
+                g = (g + empty * background[1]) * inv_n
+                b = (b + empty * background[2]) * inv_n
+                a = 1.0
+            elif cov > 0:
+                r /= cov
+                g /= cov
+                b /= cov
+                a = cov * inv_n
+            else:
+                r = 0.0
+                g = 0.0
+                b = 0.0
+                a = 0.0
+            out[j, i, 0] = np.uint8(r * 255.0 + 0.5)
+            out[j, i, 1] = np.uint8(g * 255.0 + 0.5)
+            out[j, i, 2] = np.uint8(b * 255.0 + 0.5)
+            out[j, i, 3] = np.uint8(a * 255.0 + 0.5)

@@ -1,0 +1,243 @@
+"""``Renderer``: a camera, a light and buffers around the compiled rasterizer (``raster.py``).
+
+The camera is the paper's pinhole (eq. 6, ``fapkit/face/camera.py``). With no camera given, one
+is fitted to the first mesh drawn (or to ``fit(vertices)``): the mesh, seen from the named view,
+fills the frame with a margin, and the camera then stays put so that a sequence does not jitter
+as the face deforms. Lighting is one directional light plus ambient, at the vertices (Gouraud)
+or per pixel.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FapkitError
+from ..face.camera import Camera
+from . import raster
+
+#: Camera yaw in degrees for each named view (Camera.looking_at: +yaw shows the face's left side).
+VIEWS = {"front": 0.0, "three-quarter": 30.0, "profile": 90.0}
+
+#: Default light: from above, to the viewer's left and in front, in camera coordinates
+#: (x right, y up, z towards the viewer), so every view is lit the same way.
+DEFAULT_LIGHT = (-0.35, 0.45, 0.82)
+
+_FLAG_CULL, _FLAG_PERSPECTIVE, _FLAG_TEXTURE, _FLAG_PER_PIXEL = 1, 2, 4, 8
+
+
+def _unit(v, what) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    n = np.linalg.norm(v) if v.shape == (3,) else 0.0
+    if not (n > 0 and np.isfinite(n)):
+        raise FapkitError(f"{what} must be a non-zero 3-vector, got {v.tolist()}")
+    return v / n
+
+
+class Renderer:
+    """Draws triangle meshes into RGBA images.
+
+    Parameters
+    ----------
+    width, height : int, pixels of the output image
+    camera : fapkit.face.camera.Camera, optional
+        Pinhole camera (model units, eq. 6). None: fitted to the first mesh drawn, from ``view``.
+    view : {"front", "three-quarter", "profile"}
+        Direction of the fitted camera (yaw 0, 30, 90 degrees towards the face's left).
+    supersample : int
+        Draw at ``supersample`` times the size and average blocks (anti-aliasing); 1 = off.
+    background : (r, g, b) in [0, 1], or None
+        Solid background colour; None gives a transparent background (alpha = coverage).
+    light_dir : 3-vector
+        Direction towards the light in camera coordinates (x right, y up, z towards the viewer).
+    ambient, diffuse : float
+        Light intensities; colour = vertex colour x (ambient + diffuse x max(0, n.l)).
+    shading : {"gouraud", "phong"}
+        Light at the vertices and interpolate (fast), or interpolate normals and light per pixel.
+    cull_back_faces : bool
+        Skip triangles facing away from the camera (meshes must be counter-clockwise outside).
+    perspective_correct : bool
+        Interpolate attributes perspective-correctly (True) or in screen space.
+    fov_y_deg : float
+        Vertical field of view of the fitted camera.
+    margin : float
+        Fraction of the half-frame the fitted mesh may fill (0.9 leaves a 10 % border).
+    threads : int
+        Horizontal bands drawn in parallel (numba threads); 1 = single-threaded.
+    """
+
+    def __init__(self, width, height, camera=None, view="front", supersample=1,
+                 background=(1.0, 1.0, 1.0), light_dir=DEFAULT_LIGHT, ambient=0.35, diffuse=0.65,
+                 shading="gouraud", cull_back_faces=True, perspective_correct=True, fov_y_deg=20.0,
+                 margin=0.9, threads=1):
+        self.width, self.height = int(width), int(height)
+        if self.width < 1 or self.height < 1:
+            raise FapkitError(f"image size must be positive, got {width}x{height}")
+        if view not in VIEWS:
+            raise FapkitError(f"unknown view {view!r}: one of {', '.join(VIEWS)}")
+        self.supersample = int(supersample)
+        if self.supersample < 1:
+            raise FapkitError(f"supersample must be >= 1, got {supersample}")
+        if shading not in ("gouraud", "phong"):
+            raise FapkitError(f"shading must be 'gouraud' or 'phong', got {shading!r}")
+        if camera is not None and (camera.width, camera.height) != (self.width, self.height):
+            raise FapkitError(f"camera is {camera.width}x{camera.height} but the renderer is "
+                              f"{self.width}x{self.height}")
+        self.view = view
+        self.camera = camera
+        self.background = None if background is None else np.clip(
+            np.asarray(background, dtype=np.float64).reshape(3), 0.0, 1.0)
+        self.light_dir = _unit(light_dir, "light_dir")
+        self.ambient, self.diffuse = float(ambient), float(diffuse)
+        self.shading = shading
+        self.cull_back_faces = bool(cull_back_faces)
+        self.perspective_correct = bool(perspective_correct)
+        self.fov_y_deg = float(fov_y_deg)
+        self.margin = float(margin)
+        self.threads = max(1, int(threads))
+        s = self.supersample
+        self._color = np.zeros((self.height * s, self.width * s, 3), np.float32)
+        self._zbuf = np.zeros((self.height * s, self.width * s), np.float32)
+        self._empty_uv = np.zeros((1, 2), np.float32)
+        self._empty_tex = np.full((1, 1, 3), 255, np.uint8)
+
+    # ------------------------------------------------------------------ camera
+    def fit(self, vertices) -> Camera:
+        """Fit the camera of ``view`` to a mesh and keep it; returns the camera.
+
+        The mesh's bounding box, seen from the view direction, is centred and the camera moved
+        back until every vertex projects within ``margin`` of the half-frame (eq. 6).
+
+        Parameters
+        ----------
+        vertices : float64 (V, 3), model units
+        """
+        p = np.asarray(vertices, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0 or not np.all(np.isfinite(p)):
+            raise FapkitError(f"vertices must be a finite (V, 3) array, got shape {p.shape}")
+        probe = Camera.looking_at(np.zeros(3), 1.0, self.width, self.height, self.fov_y_deg,
+                                  VIEWS[self.view])
+        R = probe.R
+        q = p @ R.T
+        lo, hi = q.min(axis=0), q.max(axis=0)
+        mid = 0.5 * (lo + hi)
+        q = q - mid
+        center = R.T @ mid
+        # Smallest distance d with f |x| / (d - z) <= margin * half-size for every vertex.
+        half_w = self.margin * 0.5 * self.width
+        half_h = self.margin * 0.5 * self.height
+        d = np.max(np.maximum(q[:, 2] + probe.fx * np.abs(q[:, 0]) / half_w,
+                              q[:, 2] + probe.fy * np.abs(q[:, 1]) / half_h))
+        d = max(float(d), float(q[:, 2].max()) + 1e-6 * (1 + float(np.ptp(q))))
+        self.camera = Camera.looking_at(center, d, self.width, self.height, self.fov_y_deg,
+                                        VIEWS[self.view])
+        return self.camera
+
+    def _sample_camera(self):
+        # The supersampled camera: pixel centres of the big image map onto the small one's.
+        c, s = self.camera, self.supersample
+        return (c.fx * s, c.fy * s, (c.cx + 0.5) * s - 0.5, (c.cy + 0.5) * s - 0.5)
+
+    # ------------------------------------------------------------------ drawing
+    def draw(self, vertices, faces, colors=None, uv=None, texture=None, normals=None) -> np.ndarray:
+        """Draw one mesh; returns the image.
+
+        Parameters
+        ----------
+        vertices : float (V, 3), model units
+        faces : int (F, 3), vertex indices, counter-clockwise seen from outside
+        colors : float (V, 3) RGB in [0, 1], or None for light grey
+        uv : float (V, 2) texture coordinates in [0, 1] (v up), with ``texture``; optional
+        texture : uint8 (H_t, W_t, 3) RGB, multiplied with the vertex colour; optional
+        normals : float (V, 3) model-space vertex normals; None computes area-weighted ones
+
+        Returns
+        -------
+        uint8 (height, width, 4), RGBA
+        """
+        v = np.ascontiguousarray(vertices, dtype=np.float64)
+        f = np.ascontiguousarray(faces, dtype=np.int32)
+        nv = len(v)
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise FapkitError(f"vertices must have shape (V, 3), got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise FapkitError(f"faces must have shape (F, 3), got {f.shape}")
+        if len(f) and (f.min() < 0 or f.max() >= nv):
+            raise FapkitError(f"faces index vertices 0..{nv - 1}, found {f.min()}..{f.max()}")
+        if not np.all(np.isfinite(v)):
+            raise FapkitError("vertices contain NaN or infinity")
+        if colors is None:
+            # Untextured meshes default to light grey; a texture alone shows its own colours.
+            c = np.full((nv, 3), 1.0 if texture is not None else 0.8, np.float32)
+        else:
+            c = np.ascontiguousarray(colors, dtype=np.float32)
+            if c.shape != (nv, 3):
+                raise FapkitError(f"colors must have shape ({nv}, 3), got {c.shape}")
+        flags = _FLAG_PERSPECTIVE if self.perspective_correct else 0
+        if self.cull_back_faces:
+            flags |= _FLAG_CULL
+        uvs, tex = self._empty_uv, self._empty_tex
+        if texture is not None:
+            if uv is None:
+                raise FapkitError("a texture needs uv coordinates")
+            uvs = np.ascontiguousarray(uv, dtype=np.float32)
+            tex = np.ascontiguousarray(texture, dtype=np.uint8)
+            if uvs.shape != (nv, 2):
+                raise FapkitError(f"uv must have shape ({nv}, 2), got {uvs.shape}")
+            if tex.ndim != 3 or tex.shape[2] != 3 or tex.shape[0] < 1 or tex.shape[1] < 1:
+                raise FapkitError(f"texture must be uint8 (H, W, 3), got {tex.shape}")
+            flags |= _FLAG_TEXTURE
+        if self.camera is None:
+            self.fit(v)
+        cam = self.camera
+        R = np.ascontiguousarray(cam.R, dtype=np.float64)
+        t = np.ascontiguousarray(cam.t, dtype=np.float64)
+        fx, fy, cx, cy = self._sample_camera()
+
+        screen = np.empty((nv, 2), np.float64)
+        inv_depth = np.empty(nv, np.float64)
+        raster.project(v, R, t, fx, fy, cx, cy, screen, inv_depth)
+        n_cam = np.empty((nv, 3), np.float32)
+        if normals is None:
+            raster.vertex_normals(v, f, R, n_cam)
+        else:
+            n = np.asarray(normals, dtype=np.float64)
+            if n.shape != (nv, 3):
+                raise FapkitError(f"normals must have shape ({nv}, 3), got {n.shape}")
+            n = n @ R.T
+            n_cam[:] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+        if self.shading == "gouraud":
+            lit = np.empty((nv, 3), np.float32)
+            raster.shade_vertices(n_cam, c, self.light_dir, self.ambient, self.diffuse, lit)
+        else:
+            lit = c
+            flags |= _FLAG_PER_PIXEL
+
+        self._zbuf.fill(0.0)
+        if self.threads > 1:
+            raster.rasterize_parallel(screen, inv_depth, f, lit, uvs, tex, n_cam, self.light_dir,
+                                      self.ambient, self.diffuse, flags, self.threads, self._color,
+                                      self._zbuf)
+        else:
+            raster.rasterize(screen, inv_depth, f, lit, uvs, tex, n_cam, self.light_dir,
+                             self.ambient, self.diffuse, flags, self._color, self._zbuf)
+        out = np.empty((self.height, self.width, 4), np.uint8)
+        opaque = self.background is not None
+        bg = self.background if opaque else np.zeros(3)
+        raster.resolve(self._color, self._zbuf, self.supersample, bg, opaque, out)
+        return out
+
+    def draw_head(self, head, vertices=None) -> np.ndarray:
+        """Draw a ``fapkit.face.HeadModel``; ``vertices`` (V, 3) mm replaces its neutral ones
+        (e.g. ``head.deform(values)``). The camera, when not given, is fitted to the neutral
+        head. Returns uint8 (height, width, 4) RGBA."""
+        if self.camera is None:
+            self.fit(head.vertices)
+        v = head.vertices if vertices is None else vertices
+        return self.draw(v, head.faces, getattr(head, "colors", None), getattr(head, "uv", None),
+                         getattr(head, "texture", None))
+
+    @property
+    def depth(self) -> np.ndarray:
+        """Depth of the last image, float64 (H*s, W*s), model units in front of the camera
+        (inf where nothing was drawn), at the supersampled resolution."""
+        with np.errstate(divide="ignore"):
+            return np.where(self._zbuf > 0, 1.0 / self._zbuf.astype(np.float64), np.inf)
