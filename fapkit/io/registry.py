@@ -7,6 +7,7 @@ failed write never leaves a half-written file behind.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import io
 import os
 import tempfile
@@ -41,6 +42,7 @@ class Format:
 
 
 _FORMATS: dict = {}
+_BUILTIN = ("fapkit.io.fap_text", "fapkit.io.fba")
 
 
 def register_format(fmt: Format) -> None:
@@ -64,12 +66,17 @@ def get_format(name: str) -> Format:
 def _load_builtin() -> None:
     # The built-in codecs register themselves on import; importing here (not at module load)
     # keeps the registry free of import cycles.
-    from . import fap_text  # noqa: F401
-    with contextlib.suppress(ImportError):
-        from . import fba  # noqa: F401
+    for module in _BUILTIN:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:  # a codec that fails to import for another reason is a bug
+                raise
 
 
 def _name_of(path_or_file) -> str:
+    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
+        return "<bytes>"
     if isinstance(path_or_file, (str, os.PathLike)):
         return str(path_or_file)
     return str(getattr(path_or_file, "name", "<stream>"))
@@ -105,16 +112,16 @@ def format_for_output(name: str, format: str | None = None) -> Format:
 
 @contextlib.contextmanager
 def open_source(path_or_file):
-    """Yield ``(binary file object, name)`` for a path, bytes, or an open file (text or binary)."""
+    """Yield a binary file object for a path, bytes, or an open file (text or binary)."""
     if isinstance(path_or_file, (bytes, bytearray, memoryview)):
-        yield io.BytesIO(bytes(path_or_file)), "<bytes>"
+        yield io.BytesIO(bytes(path_or_file))
     elif isinstance(path_or_file, (str, os.PathLike)):
         with open(path_or_file, "rb") as f:
-            yield f, str(path_or_file)
+            yield f
     elif isinstance(path_or_file, io.TextIOBase):
-        yield io.BytesIO(path_or_file.read().encode("utf-8")), _name_of(path_or_file)
+        yield io.BytesIO(path_or_file.read().encode("utf-8"))
     else:
-        yield path_or_file, _name_of(path_or_file)
+        yield path_or_file
 
 
 def peek(f, n: int = SNIFF_BYTES) -> tuple:

@@ -1,0 +1,85 @@
+"""The format registry: detection by content then extension, atomic writes, file objects."""
+import io
+import os
+
+import numpy as np
+import pytest
+
+import fapkit
+from fapkit.errors import UnknownFormatError
+from fapkit.io import registry
+
+
+@pytest.fixture
+def toy_format():
+    """A throwaway format: magic b'TOY\\n', then the frame count."""
+    def sniff(head):
+        return head.startswith(b"TOY\n")
+
+    def reader(f, source="", **kw):
+        n = int(f.read().split(b"\n")[1])
+        return fapkit.FapSequence.from_tracks({"open_jaw": np.arange(n)}, fps=25, name=source)
+
+    def writer(seq, f, fail=False, **kw):
+        f.write(b"TOY\n")
+        if fail:
+            raise RuntimeError("writer failed half-way")
+        f.write(str(len(seq)).encode())
+
+    fmt = registry.Format("toy", (".toy",), sniff, reader, writer, "test format")
+    registry.register_format(fmt)
+    yield fmt
+    registry._FORMATS.pop("toy", None)
+
+
+def test_read_by_content_even_with_wrong_extension(tmp_path, toy_format):
+    p = tmp_path / "looks_like.txt"
+    p.write_bytes(b"TOY\n3")
+    assert len(fapkit.read(p)) == 3
+    assert len(fapkit.read(io.BytesIO(b"TOY\n4"))) == 4
+    assert len(fapkit.read(b"TOY\n5")) == 5
+
+
+def test_write_picks_format_by_extension_and_is_atomic(tmp_path, toy_format):
+    seq = fapkit.FapSequence.from_tracks({"open_jaw": [1, 2]}, fps=25)
+    out = tmp_path / "a.toy"
+    fapkit.write(seq, out)
+    assert out.read_bytes() == b"TOY\n2"
+    with pytest.raises(RuntimeError, match="half-way"):
+        fapkit.write(seq, out, fail=True)
+    assert out.read_bytes() == b"TOY\n2"                 # the old file is untouched
+    assert os.listdir(tmp_path) == ["a.toy"]             # and no temporary file is left
+    buf = io.BytesIO()
+    fapkit.write(seq, buf, format="toy")
+    assert buf.getvalue() == b"TOY\n2"
+
+
+def test_unknown_formats_are_clear(tmp_path):
+    p = tmp_path / "x.bin"
+    p.write_bytes(b"\x00\x01garbage")
+    with pytest.raises(UnknownFormatError, match="not a FAP stream fapkit can read"):
+        fapkit.read(p)
+    with pytest.raises(UnknownFormatError, match="cannot tell the output format"):
+        fapkit.write(fapkit.FapSequence.empty(), tmp_path / "x.xyz")
+    with pytest.raises(UnknownFormatError, match="unknown format 'nope'"):
+        registry.get_format("nope")
+
+
+def test_peek_keeps_non_seekable_streams_whole():
+    class OneWay(io.RawIOBase):
+        def __init__(self, data):
+            self._b = io.BytesIO(data)
+
+        def readable(self):
+            return True
+
+        def seekable(self):
+            return False
+
+        def readinto(self, b):
+            chunk = self._b.read(len(b))
+            b[:len(chunk)] = chunk
+            return len(chunk)
+
+    head, f = registry.peek(OneWay(b"0123456789"), 4)
+    assert head == b"0123" and f.read() == b"0123456789"
