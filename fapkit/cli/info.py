@@ -54,8 +54,11 @@ def run(args) -> int:
         print(f"  name: {seq.name}")
     bs = info.get("bitstream")
     if bs:
-        shown = {k: v for k, v in bs.items() if k not in ("format", "fps", "frames", "duration")}
-        print("  bitstream: " + ", ".join(f"{k} {v}" for k, v in shown.items()))
+        print(f"  bitstream: {bs['bit_rate']:.1f} bit/s ({bs['bits']} bits), {bs['i_planes']} I-planes, "
+              f"{bs['p_planes']} P-planes, fap_quant {'/'.join(str(q) for q in bs['fap_quants'])}, "
+              f"mask types {bs['mask_types']}, suggested_gender {bs['suggested_gender']}"
+              + (f", time code {bs['time_code']}" if bs.get("time_code") else "")
+              + (f", {bs['trailing_bytes']} trailing bytes" if bs.get("trailing_bytes") else ""))
     print(f"  {len(info['faps'])} FAPs used:")
     for e in info["faps"]:
         if "min" in e:

@@ -53,6 +53,10 @@ def main(argv=None) -> int:
     warnings.simplefilter("default", FapkitWarning)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # output piped into head(1) and friends: not an error
+        # Point stdout at /dev/null so the interpreter's final flush does not fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("fapkit: interrupted", file=sys.stderr)
         return 130

@@ -1,0 +1,52 @@
+"""``fapkit train``: train the speech-to-FAP network on a corpus (needs the ``train`` extra)."""
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "train", help="train the speech-to-FAP network (torch; extra 'train')",
+        description="Train the 20-15-5 speech-to-FAP network by backpropagation on a corpus "
+                    "made by tools/make_speech_corpus.py (audio + phone-derived FAP targets). "
+                    "Seeded and reproducible. Needs torch: pip install 'fapkit[train]'.")
+    p.add_argument("corpus", help="corpus directory (with corpus.json)")
+    p.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
+    p.add_argument("--epochs", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate")
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--context", default="0,0", metavar="PAST,FUTURE",
+                   help="blocks of context (default 0,0 = the paper's 11 inputs; FUTURE <= 1 "
+                        "keeps the 2-frame latency)")
+    p.add_argument("--inputs", choices=("lpc", "reflection"), default="lpc",
+                   help="LPC predictor (paper) or reflection coefficients")
+    p.add_argument("--hidden", default="20,15", help="hidden layer sizes (paper: 20,15)")
+    p.add_argument("--viseme-hidden", default="24",
+                   help="hidden layer sizes of the viseme classifier head (FAP 1); '' for none")
+    p.add_argument("--speed-perturb", default="0.9,1.1",
+                   help="speed-perturbation factors for extra training copies; '' for none")
+    p.add_argument("--no-augment", action="store_true",
+                   help="no gain/noise or speed augmentation")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..errors import FapkitError
+    from ..speech.train import train
+
+    try:
+        past, future = (int(v) for v in args.context.split(","))
+        hidden = tuple(int(v) for v in args.hidden.split(","))
+        vis_hidden = tuple(int(v) for v in args.viseme_hidden.split(",") if v.strip())
+        speed = tuple(float(v) for v in args.speed_perturb.split(",") if v.strip())
+    except ValueError:
+        raise FapkitError(f"--context wants PAST,FUTURE and --hidden N,M integers, got "
+                          f"{args.context!r} / {args.hidden!r}") from None
+    if future > 1:
+        raise FapkitError("--context FUTURE above 1 would exceed the 2-frame latency budget")
+    net = train(args.corpus, past=past, future=future, hidden=hidden, epochs=args.epochs,
+                seed=args.seed, lr=args.lr, batch=args.batch, augment_data=not args.no_augment,
+                input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed)
+    net.save(args.output)
+    print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "
+          f"validation MSE {net.meta['val_mse_halved']:.5f} (halved units)")
+    return 0
