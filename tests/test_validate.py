@@ -95,3 +95,25 @@ def test_finding_text_and_dict():
     f = [f for f in validate(s) if "unidirectional" in f.message][0]
     assert str(f).startswith("warning: frame 0, FAP 3 open_jaw: negative value -5")
     assert f.to_dict()["fap_name"] == "open_jaw"
+
+
+CORPUS = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "fap_corpus"
+
+
+@pytest.mark.skipif(not CORPUS.is_dir(), reason="../shared/fap_corpus not present")
+def test_corpus_validates_with_only_the_known_metaface_errors():
+    import warnings
+
+    import fapkit
+    from fapkit.errors import FormatWarning
+    errors = {}
+    for path in sorted(CORPUS.glob("*.fap")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FormatWarning)
+            seq = fapkit.read(path)
+        errs = [f for f in validate(seq) if f.severity == ERROR]
+        if errs:
+            errors[path.name] = [(f.frame, f.fap, f.message.split(" ")[0], f.count) for f in errs]
+    # MetaFace writes expression intensities of -1 in frames 615.. (4 frames); nothing else is wrong.
+    assert errors == {"simonbeard_metaface__FestivalNLP_data_th-example.fap": [
+        (615, 2, "expression_intensity1", 4), (615, 2, "expression_intensity2", 4)]}
