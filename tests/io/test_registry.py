@@ -83,3 +83,11 @@ def test_peek_keeps_non_seekable_streams_whole():
 
     head, f = registry.peek(OneWay(b"0123456789"), 4)
     assert head == b"0123" and f.read() == b"0123456789"
+
+
+def test_written_files_get_ordinary_permissions(tmp_path, toy_format):
+    out = tmp_path / "perm.toy"
+    fapkit.write(fapkit.FapSequence.from_tracks({"open_jaw": [1]}, fps=25), out)
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out.stat().st_mode & 0o777) == 0o666 & ~umask

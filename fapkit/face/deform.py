@@ -1,0 +1,690 @@
+"""FAP deformation: from FAP values to vertex positions (the paper's eq. 2-5).
+
+How a head moves (all of it precomputed once per head by :func:`build_rig`):
+
+* **Control points and weights (eq. 2-3).** The feature points on the deformable surfaces are the
+  control points ``c_j``. Every vertex is tied to them by weights ``N_ij`` that sum to one over
+  the controls plus one *anchor* column (the parts of the head that never move locally), so a
+  vertex follows ``v - v0 = sum_j N_ij (c_j - c0_j)`` (eq. 3 applied to displacements). A FAP
+  moves its feature point by ``value x FAPU`` along its direction (eq. 2, spec/faps.csv), so
+  each translational FAP contributes the displacement field ``N[:, j] x FAPU x direction``.
+  The weights are normalised inverse-square *geodesic* distances (along mesh edges, so the
+  upper lip is far from the lower lip although they touch), each cut off smoothly at a radius
+  that scales with the face (ES0), with ``N_jj = 1`` at the control itself. Hence a FAP moves
+  its own feature point by exactly ``value x FAPU``; the rest of the region follows smoothly.
+  A FAP whose feature point is not a control (the outer lip corners 8.3/8.4, which sit next to
+  the inner corners and would otherwise tear the corner whenever only the inner-lip FAPs are
+  sent) borrows the field of the control that weighs most at that point, scaled so the point
+  still moves exactly.
+* **Eyelids (FAPs 19-22)** slide over the eyeball instead of cutting through it: each lid vertex
+  moves along the chord from its neutral place to where a rotation about the eye's horizontal
+  axis takes it (by the angle that brings its margin vertex onto the other lid at 1024 IRISD,
+  times a falloff up the lid, when the head's builder lists the lid columns; by ``N_ij`` times
+  the feature point's closing angle otherwise). The chord of the feature point itself is
+  straight down (up) and exactly ``IRISD`` per unit, so the field stays linear and exact, and
+  the lid closes at ``close_t_*_eyelid = 1024``.
+* **Rotations.** ``open_jaw`` (3) rotates the jaw (chin, lower lip, lower teeth, tongue and the
+  floor of the mouth, by jaw weights that blend smoothly into the cheeks) about an axis parallel
+  to x through the jaw pivot, by the angle that moves 2.1 down by ``value x MNS`` at first order:
+  ``theta = value x MNS / (z_2.1 - z_pivot)``. The pivot sits a little above the mouth corners
+  and in front of the jaw angle, which makes the chin move mostly down and a little back (a
+  hinge at the ear would swing it back as much as down). ``thrust_jaw``/``shift_jaw`` (14, 15)
+  translate the same jaw region. Eyeballs (23-26) rotate rigidly about their centres
+  (yaw about +y, pitch about +x; pitch first), the tongue's sides roll up about the tongue's long
+  axis (47), and the head (48-50) rotates about 7.1 as ``R = R_y(yaw) R_x(pitch) R_z(roll)``,
+  blending into the neck. Signs follow spec/faps.csv directions with x left, y up, z forward:
+  pitch "down" is a rotation about +x, yaw "left" about +y, roll "right" about +z.
+  One angle unit is ``spec.AU_RADIANS``.
+* **Contact.** Lips and eyelids touch in the neutral face. After the linear step and the jaw,
+  any pair of upper/lower slit vertices that crossed is pushed back to where they meet (half
+  each), spreading the correction over the lip (lid) above and below, so lips and lids never
+  pass through each other. This is the only non-linear step besides the rotations;
+  ``deform(..., contact=False)`` skips it.
+
+``HeadModel.linear_basis`` gives eq. 5's ``T = d vertex / d FAP`` at the neutral face: the
+translational columns exactly, the rotations to first order.
+
+Per frame the work is one sparse matrix-vector product (the basis, column-major so it costs its
+non-zeros only), a handful of small rotations, and the weighted rotations of the jaw and the
+head in one compiled loop (``_kernels.blend_rotate``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from .. import spec
+from ..errors import FaceModelError
+from ._kernels import blend_rotate
+
+# Radii of influence per feature-point group, in units of ES0 (the face's eye separation), so a
+# bigger face gets proportionally bigger regions. Chosen by looking at the generic head.
+_RADIUS_ES0 = {2: 0.42, 3: 0.26, 4: 0.50, 5: 0.65, 6: 0.55, 8: 0.36, 9: 0.34, 10: 0.70, 11: 0.6}
+# Feature points that do not act as controls: they lie in the middle of a region that should move
+# with its neighbours (outer eyelid contour, Cupid's bow, top and back of the skull).
+_FREE_POINTS = {"3.9", "3.10", "3.13", "3.14", "8.9", "8.10", "11.4", "11.5", "11.6", "7.1"}
+# Outer lip corners lie next to the inner ones on most meshes: pinning both as separate controls
+# would tear the corner whenever only the inner-lip FAPs are sent (the paper's 6, 7, 12, 13).
+# They follow the inner corner instead (see _follower_field).
+_FOLLOWERS = {"8.3", "8.4"}
+# Feature points that lie on rigid parts (eyeballs, teeth): never weight controls.
+_RIGID_POINTS = {"3.5", "3.6", "9.8", "9.9", "9.10", "9.11"}
+_EYES = {"l": ("3.1", "3.3", "3.5"), "r": ("3.2", "3.4", "3.6")}
+_EYELID_FAPS = {"close_t_l_eyelid": "l", "close_b_l_eyelid": "l",
+                "close_t_r_eyelid": "r", "close_b_r_eyelid": "r"}
+_EYEBALL_FAPS = {"l": ("yaw_l_eyeball", "pitch_l_eyeball", "thrust_l_eyeball", "dilate_l_pupil"),
+                 "r": ("yaw_r_eyeball", "pitch_r_eyeball", "thrust_r_eyeball", "dilate_r_pupil")}
+_JAW_TRANSLATIONS = ("thrust_jaw", "shift_jaw")
+_JAW_ONE_POINTS = ("2.1", "2.3", "2.8", "2.9", "2.10", "2.11", "2.12", "2.13", "2.14", "9.9", "9.11",
+                   "6.1", "6.2", "6.3", "6.4", "8.2", "8.7", "8.8")
+_JAW_HALF_POINTS = ("2.4", "2.5", "8.3", "8.4")
+_JAW_ZERO_POINTS = ("2.2", "2.6", "2.7", "8.1", "8.5", "8.6", "8.9", "8.10", "9.1", "9.2", "9.3", "9.4",
+                    "9.5", "9.15", "9.8", "9.10", "5.3", "5.4", "3.1", "3.2", "3.3", "3.4", "4.1", "4.2",
+                    "10.7", "10.8", "10.5", "10.6")
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+_AXES = {"x": np.array([1.0, 0, 0]), "y": np.array([0, 1.0, 0]), "z": np.array([0, 0, 1.0])}
+
+
+@dataclass
+class Rig:
+    """Everything :func:`deform` needs, precomputed for one head (arrays only, so it can be saved).
+
+    Attributes
+    ----------
+    basis : scipy.sparse.csr_matrix float64 (3V, 68)
+        Translational displacement fields, mm (model units) per FAPU; row ``3 i + axis``.
+    weights : scipy.sparse.csr_matrix float64 (V, C + 1)
+        Eq. 3's ``N``: weight of control ``j`` (``control_names[j]``) at vertex ``i``; the last
+        column is the anchor. Rows sum to one.
+    control_names : tuple of str
+    jaw_idx : int64 (J,), jaw_w : float64 (J,)
+        Vertices that follow the jaw and how much (0..1).
+    jaw_pivot : float64 (3,)
+        A point on the jaw axis (parallel to x), model units.
+    jaw_rate : float
+        Radians of jaw rotation per FAPU of open_jaw.
+    head_idx : int64 (H,), head_w : float64 (H,)
+        Vertices that follow head rotation (1 on the head, fading down the neck).
+    head_centre : float64 (3,)
+        Feature point 7.1.
+    eye_idx : dict "l"/"r" -> int64 (E,), eye_centre : dict -> float64 (3,)
+    tongue_idx : int64 (T,), tongue_w : float64 (T,), tongue_axis : float64 (3,)
+        Signed roll weight (+ left side, - right side) and a point on the roll axis (parallel to z).
+    contact_up, contact_lo : int64 (P,)
+        Upper / lower slit vertices that touch in the neutral face.
+    contact_spread_up, contact_spread_lo : csr (V, P)
+        How a contact correction at pair ``p`` spreads over the vertices above / below.
+    unsupported : tuple of str
+        FAP names this head cannot show (a feature point or part is missing).
+    """
+
+    basis: sp.csr_matrix
+    weights: sp.csr_matrix
+    control_names: tuple
+    jaw_idx: np.ndarray
+    jaw_w: np.ndarray
+    jaw_pivot: np.ndarray
+    jaw_rate: float
+    head_idx: np.ndarray
+    head_w: np.ndarray
+    head_centre: np.ndarray
+    eye_idx: dict = field(default_factory=dict)
+    eye_centre: dict = field(default_factory=dict)
+    tongue_idx: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    tongue_w: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    tongue_axis: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    contact_up: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    contact_lo: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    contact_spread_up: sp.csr_matrix = None
+    contact_spread_lo: sp.csr_matrix = None
+    unsupported: tuple = ()
+
+    # ------------------------------------------------------------------ (de)serialisation
+    _SPARSE = ("basis", "weights", "contact_spread_up", "contact_spread_lo")
+    _ARRAYS = ("jaw_idx", "jaw_w", "jaw_pivot", "head_idx", "head_w", "head_centre", "tongue_idx",
+               "tongue_w", "tongue_axis", "contact_up", "contact_lo")
+
+    def to_arrays(self, prefix: str = "rig_") -> dict:
+        """Plain arrays (for ``np.savez``)."""
+        out = {}
+        for name in self._SPARSE:
+            m = getattr(self, name)
+            if m is None:
+                continue
+            m = m.tocsr()
+            out[f"{prefix}{name}_data"] = m.data
+            out[f"{prefix}{name}_indices"] = m.indices
+            out[f"{prefix}{name}_indptr"] = m.indptr
+            out[f"{prefix}{name}_shape"] = np.array(m.shape)
+        for name in self._ARRAYS:
+            out[prefix + name] = np.asarray(getattr(self, name))
+        out[prefix + "jaw_rate"] = np.array(self.jaw_rate)
+        out[prefix + "control_names"] = np.array(self.control_names)
+        out[prefix + "unsupported"] = np.array(self.unsupported, dtype=str)
+        for tag in self.eye_idx:
+            out[f"{prefix}eye_idx_{tag}"] = self.eye_idx[tag]
+            out[f"{prefix}eye_centre_{tag}"] = self.eye_centre[tag]
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "rig_") -> "Rig":
+        kw = {}
+        for name in cls._SPARSE:
+            if f"{prefix}{name}_data" in arrays:
+                kw[name] = sp.csr_matrix((arrays[f"{prefix}{name}_data"], arrays[f"{prefix}{name}_indices"],
+                                          arrays[f"{prefix}{name}_indptr"]),
+                                         shape=tuple(arrays[f"{prefix}{name}_shape"]))
+        for name in cls._ARRAYS:
+            kw[name] = np.asarray(arrays[prefix + name])
+        kw["jaw_rate"] = float(arrays[prefix + "jaw_rate"])
+        kw["control_names"] = tuple(str(s) for s in arrays[prefix + "control_names"])
+        kw["unsupported"] = tuple(str(s) for s in arrays[prefix + "unsupported"])
+        kw["eye_idx"], kw["eye_centre"] = {}, {}
+        for tag in ("l", "r"):
+            if f"{prefix}eye_idx_{tag}" in arrays:
+                kw["eye_idx"][tag] = np.asarray(arrays[f"{prefix}eye_idx_{tag}"])
+                kw["eye_centre"][tag] = np.asarray(arrays[f"{prefix}eye_centre_{tag}"])
+        return cls(**kw)
+
+
+# ------------------------------------------------------------------------------ building
+def edge_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """Symmetric sparse graph of mesh edges weighted by length (V, V)."""
+    f = np.asarray(faces, np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    length = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
+    length = np.maximum(length, 1e-9)
+    n = len(vertices)
+    g = sp.coo_matrix((length, (e[:, 0], e[:, 1])), shape=(n, n))
+    return (g + g.T).tocsr()
+
+
+def _multi_source(graph, sources, limit=np.inf) -> np.ndarray:
+    sources = np.unique(np.asarray(sources, np.int64))
+    if len(sources) == 0:
+        return np.full(graph.shape[0], np.inf)
+    return dijkstra(graph, indices=sources, min_only=True, limit=limit)
+
+
+def _jaw_field(graph, ones, zeros, halves, background) -> np.ndarray:
+    """Shepard interpolation of jaw membership over geodesic distance (1, 0, 0.5 sources)."""
+    eps = 1e-12
+    d1, d0, dh = (_multi_source(graph, s) for s in (ones, zeros, halves))
+    with np.errstate(divide="ignore"):
+        p1, p0, ph = (np.where(np.isfinite(d), 1.0 / np.maximum(d, eps) ** 2, 0.0) for d in (d1, d0, dh))
+    w = (p1 + 0.5 * ph) / (p1 + p0 + ph + background)
+    w[d1 == 0] = 1.0
+    w[d0 == 0] = 0.0
+    w[dh == 0] = 0.5
+    return np.clip(w, 0.0, 1.0)
+
+
+def _component_of(labels, vertex):
+    return np.where(labels == labels[vertex])[0]
+
+
+def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=None, hints=None) -> Rig:
+    """Precompute the deformation of a head from its mesh and feature points.
+
+    Parameters
+    ----------
+    vertices : float64 (V, 3), model units; faces : int (F, 3)
+    fp_vertex : dict FP -> vertex index (the points that lie on the mesh)
+    fp_position : dict FP -> (3,) neutral positions of all known points (7.1 may be off-mesh)
+    fapu : FapuValues
+    parts : dict name -> vertex indices, optional ("l_eyeball", "tongue", ...)
+    hints : dict, optional
+        Extra rigging the builder of a head knows (the generic head gives slit pairs, jaw
+        regions, anchors, eye centres); without it everything is derived from the points.
+    """
+    V = np.asarray(vertices, np.float64)
+    n = len(V)
+    parts = parts or {}
+    hints = hints or {}
+    es0 = fapu.ES * spec.fapu("ES").divisor
+    graph = edge_graph(V, faces)
+    _, labels = connected_components(graph, directed=False)
+    pos = {k: np.asarray(v, np.float64) for k, v in fp_position.items()}
+    for k, i in fp_vertex.items():
+        pos.setdefault(k, V[i])
+
+    # ---- rigid parts: eyeballs
+    eye_idx, eye_centre = {}, {}
+    for tag, (upper, _lower, pupil) in _EYES.items():
+        if f"{tag}_eyeball" in parts:
+            idx = np.asarray(parts[f"{tag}_eyeball"], np.int64)
+        elif pupil in fp_vertex:
+            # a separate connected piece holding the pupil and no other face point is an eyeball
+            idx = _component_of(labels, fp_vertex[pupil])
+            own = labels[fp_vertex[pupil]]
+            others = [k for k, i in fp_vertex.items() if k not in ("3.5", "3.6") and labels[i] == own]
+            if others or len(idx) > 0.25 * n:
+                continue
+        else:
+            continue
+        eye_idx[tag] = idx
+        eye_centre[tag] = (hints.get("eye_centres", {}).get(tag) if "eye_centres" in hints
+                           else 0.5 * (V[idx].min(axis=0) + V[idx].max(axis=0)))
+        eye_centre[tag] = np.asarray(eye_centre[tag], np.float64)
+    rigid = np.zeros(n, bool)
+    for idx in eye_idx.values():
+        rigid[idx] = True
+    for name in ("upper_teeth", "lower_teeth"):
+        if name in parts:
+            rigid[np.asarray(parts[name])] = True
+
+    # ---- controls and eq. 3 weights
+    controls = [k for k in sorted(fp_vertex, key=lambda s: tuple(int(t) for t in s.split(".")))
+                if k not in _FREE_POINTS and k not in _FOLLOWERS and k not in _RIGID_POINTS
+                and not rigid[fp_vertex[k]]]
+    anchors = np.asarray(hints.get("anchors", []), np.int64)
+    # a point inside the anchored region is pinned already: not a control of its own
+    seen, uniq = set(int(i) for i in anchors), []
+    for k in controls:
+        if fp_vertex[k] not in seen:
+            seen.add(fp_vertex[k])
+            uniq.append(k)
+    controls = uniq
+    cv = np.array([fp_vertex[k] for k in controls], np.int64)
+    radii = np.array([_RADIUS_ES0.get(int(k.split(".")[0]), 0.4) * es0 for k in controls])
+    rows, cols, vals = [], [], []
+    psis = []
+    for j, (v0, r) in enumerate(zip(cv, radii)):
+        d = dijkstra(graph, indices=int(v0), limit=r)
+        hit = np.where(np.isfinite(d))[0]
+        dd = d[hit]
+        with np.errstate(divide="ignore"):
+            psi = np.where(dd > 0, (1.0 - dd / r) ** 2 / np.maximum(dd, 1e-12) ** 2, np.inf)
+        psis.append((hit, psi))
+    d_anchor = _multi_source(graph, anchors) if len(anchors) else np.full(n, np.inf)
+    background = 1.0 / (0.5 * es0) ** 2
+    with np.errstate(divide="ignore"):
+        psi_anchor = np.where(np.isfinite(d_anchor), 1.0 / np.maximum(d_anchor, 1e-12) ** 2, 0.0) + background
+    psi_anchor[d_anchor == 0] = np.inf
+    total = psi_anchor.copy()
+    for hit, psi in psis:
+        fin = np.isfinite(psi)
+        total[hit[fin]] += psi[fin]
+    at_control = np.full(n, -1)
+    for j, (hit, psi) in enumerate(psis):
+        at_control[hit[~np.isfinite(psi)]] = j
+    for j, (hit, psi) in enumerate(psis):
+        tot = total[hit]
+        safe = np.isfinite(psi) & np.isfinite(tot)
+        w = np.where(np.isfinite(psi), 0.0, 1.0)
+        w[safe] = psi[safe] / tot[safe]
+        w = np.where((at_control[hit] >= 0) & (at_control[hit] != j), 0.0, w)
+        w = np.where(~np.isfinite(psi_anchor[hit]), 0.0, w)
+        keep = w > 1e-4
+        rows.append(hit[keep])
+        cols.append(np.full(keep.sum(), j))
+        vals.append(w[keep])
+    rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    vals = np.concatenate(vals) if vals else np.zeros(0)
+    N = sp.csr_matrix((vals, (rows, cols)), shape=(n, len(controls) + 1))
+    # the anchor column takes the rest, so rows sum to one exactly (dropped tiny weights included)
+    rest = 1.0 - np.asarray(N.sum(axis=1)).ravel()
+    N = (N + sp.csr_matrix((rest, (np.arange(n), np.full(n, len(controls)))), shape=N.shape)).tocsr()
+    N.eliminate_zeros()
+    col_of = {k: j for j, k in enumerate(controls)}
+
+    # ---- jaw
+    if "jaw_one" in hints:
+        ones = np.concatenate([hints["jaw_one"], hints.get("jaw_region_one", []),
+                               [fp_vertex[k] for k in _JAW_ONE_POINTS if k in fp_vertex]]).astype(np.int64)
+        zeros = np.concatenate([hints["jaw_zero"], hints.get("jaw_region_zero", [])]).astype(np.int64)
+        halves = np.array([fp_vertex[k] for k in _JAW_HALF_POINTS if k in fp_vertex], np.int64)
+    else:
+        ones = np.array([fp_vertex[k] for k in _JAW_ONE_POINTS if k in fp_vertex], np.int64)
+        zeros = np.array([fp_vertex[k] for k in _JAW_ZERO_POINTS if k in fp_vertex], np.int64)
+        halves = np.array([fp_vertex[k] for k in _JAW_HALF_POINTS if k in fp_vertex], np.int64)
+    unsupported = []
+    if "2.1" in fp_vertex and len(ones):
+        wj = _jaw_field(graph, ones, zeros, halves, background=1.0 / (0.6 * es0) ** 2)
+        wj[rigid & (wj < 1.0)] = 0.0
+        if "lower_teeth" in parts:
+            wj[np.asarray(parts["lower_teeth"])] = 1.0
+        for idx in eye_idx.values():
+            wj[idx] = 0.0
+        jaw_idx = np.where(wj > 1e-4)[0]
+        jaw_w = wj[jaw_idx]
+        corners = [pos[k] for k in ("2.4", "2.5") if k in pos]
+        y_pivot = (np.mean([c[1] for c in corners]) if corners else pos["2.1"][1] + 0.7 * es0) + 0.1 * es0
+        backs = [pos[k] for k in ("2.13", "2.14") if k in pos]
+        z_pivot = (np.mean([b[2] for b in backs]) + 0.05 * es0) if backs else pos["2.1"][2] - 1.3 * es0
+        jaw_pivot = np.array([0.0, y_pivot, z_pivot])
+        lever = pos["2.1"][2] - z_pivot
+        if lever <= 0:
+            raise FaceModelError("feature point 2.1 (chin) lies behind the jaw pivot: check the axes "
+                                 "(z must point forward, out of the face)")
+        jaw_rate = fapu.MNS / lever
+    else:
+        jaw_idx, jaw_w, jaw_pivot, jaw_rate = np.zeros(0, np.int64), np.zeros(0), np.zeros(3), 0.0
+        unsupported += ["open_jaw", "thrust_jaw", "shift_jaw"]
+    wjaw_full = np.zeros(n)
+    wjaw_full[jaw_idx] = jaw_w
+
+    # ---- tongue
+    tongue_idx, tongue_w, tongue_axis = np.zeros(0, np.int64), np.zeros(0), np.zeros(3)
+    if "tongue" in parts:
+        tongue_idx = np.asarray(parts["tongue"], np.int64)
+    elif "6.1" in fp_vertex:
+        # likewise a separate piece holding only tongue points is the tongue
+        comp = _component_of(labels, fp_vertex["6.1"])
+        others = [k for k, i in fp_vertex.items() if not k.startswith("6.") and labels[i] == labels[fp_vertex["6.1"]]]
+        if not others and len(comp) <= 0.25 * n:
+            tongue_idx = comp
+    if len(tongue_idx) and "6.3" in pos and "6.4" in pos:
+        mid = 0.5 * (pos["6.3"] + pos["6.4"])
+        half = max(abs(pos["6.3"][0] - mid[0]), 1e-9)
+        dx = V[tongue_idx, 0] - mid[0]
+        tongue_w = np.sign(dx) * np.clip(np.abs(dx) / half, 0.0, 1.0) ** 2 * (3 - 2 * np.clip(np.abs(dx) / half, 0, 1))
+        tongue_axis = np.array([mid[0], mid[1], 0.0])
+    else:
+        unsupported.append("tongue_roll")
+
+    # ---- head rotation
+    centre = pos.get("7.1")
+    if centre is None:
+        raise FaceModelError("feature point 7.1 (centre of head rotation) is needed to turn the head")
+    if "neck_plane" in hints:
+        y0, z0, slope = hints["neck_plane"]
+        above = V[:, 1] - (y0 + slope * (V[:, 2] - z0))
+        wh = _smooth01((above + 45.0) / 45.0)
+    else:
+        wh = np.ones(n)
+    head_idx = np.where(wh > 1e-4)[0]
+    head_w = wh[head_idx]
+
+    # ---- translational basis (eq. 2 through eq. 3)
+    brow, bcol, bval = [], [], []
+
+    def add_field(fap, idx, disp):
+        idx = np.asarray(idx, np.int64)
+        disp = np.asarray(disp, np.float64).reshape(len(idx), 3)
+        for a in range(3):
+            nz = disp[:, a] != 0
+            brow.append(3 * idx[nz] + a)
+            bcol.append(np.full(nz.sum(), fap.index))
+            bval.append(disp[nz, a])
+
+    for f in spec.low_level_faps():
+        if f.is_rotation or f.name == "open_jaw":
+            continue
+        unit = getattr(fapu, f.unit)
+        fp = f.feature_points[0] if f.feature_points else None
+        direction = f.direction_vector
+        if f.name in _JAW_TRANSLATIONS:
+            if len(jaw_idx):
+                add_field(f, jaw_idx, jaw_w[:, None] * unit * np.asarray(direction)[None])
+            continue
+        tags = [t for t, names in _EYEBALL_FAPS.items() if f.name in names]
+        if tags:
+            tag = tags[0]
+            if tag not in eye_idx:
+                unsupported.append(f.name)
+                continue
+            idx = eye_idx[tag]
+            if f.name.startswith("thrust"):
+                add_field(f, idx, np.tile(unit * np.asarray(direction), (len(idx), 1)))
+            else:
+                add_field(f, idx, _dilation_field(V[idx], eye_centre[tag], V[fp_vertex[_EYES[tag][2]]],
+                                                  fapu.IRISD))
+            continue
+        if direction is None or fp not in fp_vertex:
+            unsupported.append(f.name)
+            continue
+        if fp in col_of:
+            col = N[:, col_of[fp]].tocsc()
+            idx, w = col.indices, col.data
+        else:
+            # a feature point that is not a control borrows the field of the control that
+            # weighs most at it, scaled so that the point itself moves exactly value x FAPU
+            row = N[fp_vertex[fp]].toarray().ravel()[:-1]
+            if not len(row) or row.max() < 0.3:
+                unsupported.append(f.name)
+                continue
+            col = N[:, int(np.argmax(row))].tocsc()
+            idx, w = col.indices, col.data / row.max()
+        tag = _EYELID_FAPS.get(f.name)
+        if tag in eye_centre and tag in hints.get("lid_chains", {}):
+            idx, disp = _eyelid_chain_field(V, hints["lid_chains"][tag], eye_centre[tag],
+                                            upper=f.direction == "down", fp_vertex=fp_vertex[fp], unit=unit)
+            add_field(f, idx, disp)
+            continue
+        if f.name in _EYELID_FAPS and _EYELID_FAPS[f.name] in eye_centre:
+            disp = _eyelid_field(V[idx], w, V[fp_vertex[fp]], eye_centre[_EYELID_FAPS[f.name]],
+                                 pos, _EYES[_EYELID_FAPS[f.name]], unit)
+            k = np.where(idx == fp_vertex[fp])[0]
+            disp[k] = unit * np.asarray(direction)
+        else:
+            disp = w[:, None] * unit * np.asarray(direction)[None]
+        add_field(f, idx, disp)
+    for tag, names in _EYEBALL_FAPS.items():
+        if tag not in eye_idx:
+            unsupported += list(names[:2])
+    basis = sp.csr_matrix((np.concatenate(bval), (np.concatenate(brow), np.concatenate(bcol))),
+                          shape=(3 * n, spec.NUM_FAPS))
+
+    # ---- contact pairs
+    contact = hints.get("contact", [])
+    up = np.array([c[0][0][0] for c in contact], np.int64)
+    lo = np.array([c[1][0][0] for c in contact], np.int64)
+
+    def spread(which):
+        r, c, v = [], [], []
+        for p, pair in enumerate(contact):
+            for vid, wt in pair[which]:
+                r.append(vid)
+                c.append(p)
+                v.append(wt)
+        return sp.csr_matrix((v, (r, c)), shape=(n, len(contact)))
+
+    return Rig(basis=basis, weights=N, control_names=tuple(controls) + ("anchor",),
+               jaw_idx=jaw_idx, jaw_w=jaw_w, jaw_pivot=jaw_pivot, jaw_rate=float(jaw_rate),
+               head_idx=head_idx, head_w=head_w, head_centre=np.asarray(centre, np.float64),
+               eye_idx=eye_idx, eye_centre=eye_centre, tongue_idx=tongue_idx, tongue_w=tongue_w,
+               tongue_axis=tongue_axis, contact_up=up, contact_lo=lo,
+               contact_spread_up=spread(0), contact_spread_lo=spread(1),
+               unsupported=tuple(dict.fromkeys(unsupported)))
+
+
+def _smooth01(t):
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def _eyelid_field(P, w, p_fp, eye_c, pos, eye_points, unit):
+    """Displacement per FAPU of lid vertices ``P`` (k, 3) with weights ``w`` (k,): the chord to
+    their place after a rotation by ``w`` times the closing angle about the eye's x axis."""
+    upper, lower, _ = eye_points
+    y_mid = 0.5 * (pos[upper][1] + pos[lower][1]) if upper in pos and lower in pos else eye_c[1]
+    c = np.array([eye_c[0], y_mid, eye_c[2]])
+    rel = p_fp - c
+    theta = 2.0 * np.arctan2(rel[1], rel[2])      # takes the lid margin to its mirror image
+    travel = 2.0 * abs(rel[1])                    # model units moved by the feature point
+    if travel <= 0:
+        return np.zeros_like(P)
+    q = P - c
+    ang = w * theta
+    cs, sn = np.cos(ang), np.sin(ang)
+    y2 = q[:, 1] * cs - q[:, 2] * sn
+    z2 = q[:, 1] * sn + q[:, 2] * cs
+    disp = np.stack([np.zeros(len(P)), y2 - q[:, 1], z2 - q[:, 2]], axis=1)
+    return disp * (unit / travel)
+
+
+def _eyelid_chain_field(V, chains, eye_c, upper, fp_vertex, unit):
+    """Eyelid closing by lid columns (when the head's builder knows them): each margin vertex
+    turns about the eye's x axis by the angle that brings it onto its partner on the other lid,
+    the lid skin behind it by that angle times its falloff weight. Scaled so the feature point
+    moves one FAPU per unit (its chord is vertical: the lids are symmetric about the eye centre
+    at the feature point's column)."""
+    c = np.asarray(eye_c, np.float64)
+    ids, disp = [], []
+    travel = None
+    for up_chain, lo_chain in chains:
+        mine, other = (up_chain, lo_chain) if upper else (lo_chain, up_chain)
+        m, o = mine[0][0], other[0][0]
+        qm, qo = V[m] - c, V[o] - c
+        theta = np.arctan2(qm[1], qm[2]) - np.arctan2(qo[1], qo[2])
+        for vid, w in mine:
+            q = V[vid] - c
+            a = w * theta
+            cs, sn = np.cos(a), np.sin(a)
+            ids.append(vid)
+            disp.append([0.0, q[1] * cs - q[2] * sn - q[1], q[1] * sn + q[2] * cs - q[2]])
+        if m == fp_vertex:
+            travel = abs(V[m][1] - V[o][1])
+    if not travel:
+        raise FaceModelError("the eyelid feature point is not on a lid margin the builder listed")
+    ids = np.array(ids, np.int64)
+    disp = np.array(disp) * (unit / travel)
+    k = np.where(ids == fp_vertex)[0]
+    disp[k] = [0.0, -unit if upper else unit, 0.0]
+    return ids, disp
+
+
+def _dilation_field(P, centre, pupil, irisd):
+    """Pupil dilation (29/30, "growing"): vertices inside the pupil border and the inner iris move
+    away from the gaze axis so the pupil diameter grows by one IRISD per unit."""
+    axis = pupil - centre
+    axis = axis / np.linalg.norm(axis)
+    q = P - centre
+    along = q @ axis
+    radial = q - along[:, None] * axis
+    r = np.linalg.norm(radial, axis=1)
+    radius = np.linalg.norm(pupil - centre)
+    ang = np.arctan2(r, along)
+    # the pupil and the first iris ring move fully, the mid iris partly, the iris border not at all
+    a_out = np.arcsin(min(0.95 * irisd * spec.fapu("IRISD").divisor / 2.0 / radius, 1.0))
+    a_in = 0.5 * a_out
+    f = np.where(ang <= a_in, 1.0, np.clip((a_out - ang) / (a_out - a_in), 0.0, 1.0) * 0.75)
+    f = np.where(along > 0, f, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(r[:, None] > 1e-9, radial / r[:, None], 0.0)
+    return u * (0.5 * irisd * f)[:, None]
+
+
+# --------------------------------------------------------------------------------- deform
+_I = {name: spec.fap(name).index for name in
+      ("tongue_roll", "open_jaw", "head_pitch", "head_yaw", "head_roll")}
+_I_EYE = {tag: (spec.fap(names[0]).index, spec.fap(names[1]).index) for tag, names in _EYEBALL_FAPS.items()}
+
+
+def _index_or_slice(idx):
+    """A slice when ``idx`` is a contiguous range (parts are), which numpy indexes faster."""
+    idx = np.asarray(idx)
+    if len(idx) and idx[-1] - idx[0] + 1 == len(idx) and np.all(np.diff(idx) == 1):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
+def _prepare(rig: Rig) -> dict:
+    """Per-rig index helpers for the per-frame path (cached on the rig object)."""
+    cache = getattr(rig, "_fast", None)
+    if cache is None:
+        for name in ("jaw_idx", "head_idx"):
+            setattr(rig, name, np.ascontiguousarray(getattr(rig, name), np.int64))
+        for name in ("jaw_w", "head_w", "jaw_pivot", "head_centre"):
+            setattr(rig, name, np.ascontiguousarray(getattr(rig, name), np.float64))
+        cache = {
+            "eyes": {t: _index_or_slice(i) for t, i in rig.eye_idx.items()},
+            "tongue": _index_or_slice(rig.tongue_idx),
+            # column-major: a matvec then costs the non-zeros only, not the 3V rows
+            "basis": rig.basis.tocsc(),
+        }
+        rig._fast = cache
+    return cache
+
+
+def deform(rig: Rig, neutral: np.ndarray, a: np.ndarray, contact: bool = True) -> np.ndarray:
+    """Vertex positions float64 (V, 3) for low-level FAP values ``a`` float64 (68,) (FAPU/AU)."""
+    fast = _prepare(rig)
+    n = len(neutral)
+    v = (fast["basis"] @ a).reshape(n, 3)
+    v += neutral
+    au = spec.AU_RADIANS
+    # tongue roll (47): the sides turn up about the tongue's long axis (before the jaw carries it)
+    roll = a[_I["tongue_roll"]] * au
+    if roll and len(rig.tongue_idx):
+        idx = fast["tongue"]
+        ang = rig.tongue_w * roll
+        q = v[idx] - rig.tongue_axis
+        cs, sn = np.cos(ang), np.sin(ang)
+        v[idx, 0] = rig.tongue_axis[0] + q[:, 0] * cs - q[:, 1] * sn
+        v[idx, 1] = rig.tongue_axis[1] + q[:, 0] * sn + q[:, 1] * cs
+    # eyeballs: pitch then yaw about the (thrust-moved) centre
+    for tag, idx in fast["eyes"].items():
+        iy, ip = _I_EYE[tag]
+        yaw, pitch = a[iy] * au, a[ip] * au
+        if yaw or pitch:
+            # the centre moves with thrust; the dilation field is symmetric about the gaze axis,
+            # so the mean displacement of the eyeball is the thrust alone
+            c = rig.eye_centre[tag] + (v[idx] - neutral[idx]).mean(axis=0)
+            R = _rot("y", yaw) @ _rot("x", pitch)
+            v[idx] = (v[idx] - c) @ R.T + c
+    # jaw
+    theta = a[_I["open_jaw"]] * rig.jaw_rate
+    if theta and len(rig.jaw_idx):
+        blend_rotate(v, rig.jaw_idx, rig.jaw_w, _rot("x", theta) - np.eye(3), rig.jaw_pivot)
+    if contact and len(rig.contact_up):
+        o = v[rig.contact_lo, 1] - v[rig.contact_up, 1]
+        if o.max() > 0:
+            o = np.maximum(o, 0.0) * 0.5
+            v[:, 1] += rig.contact_spread_up @ o - rig.contact_spread_lo @ o
+    # head rotation about 7.1
+    pitch, yaw, rollh = a[_I["head_pitch"]] * au, a[_I["head_yaw"]] * au, a[_I["head_roll"]] * au
+    if pitch or yaw or rollh:
+        R = _rot("y", yaw) @ _rot("x", pitch) @ _rot("z", rollh)
+        blend_rotate(v, rig.head_idx, rig.head_w, R - np.eye(3), rig.head_centre)
+    return v
+
+
+def linear_basis(rig: Rig, neutral: np.ndarray, vertex_ids=None) -> np.ndarray:
+    """Eq. 5's T at the neutral face: float64 (k, 3, 68), model units per FAPU (per AU)."""
+    n = len(neutral)
+    ids = np.arange(n) if vertex_ids is None else np.asarray(vertex_ids, np.int64).reshape(-1)
+    rows = (3 * ids[:, None] + np.arange(3)[None]).ravel()
+    T = rig.basis[rows].toarray().reshape(len(ids), 3, spec.NUM_FAPS)
+    pos_in = {int(v): k for k, v in enumerate(ids)}
+    au = spec.AU_RADIANS
+
+    def add_rot(fap_name, idx, weights, axis, origin, rate):
+        col = spec.fap(fap_name).index
+        sel = [(pos_in[int(i)], w) for i, w in zip(idx, weights) if int(i) in pos_in]
+        if not sel:
+            return
+        k = np.array([s[0] for s in sel])
+        w = np.array([s[1] for s in sel])
+        q = neutral[ids[k]] - origin
+        T[k, :, col] += rate * w[:, None] * np.cross(_AXES[axis], q)
+
+    if len(rig.jaw_idx):
+        add_rot("open_jaw", rig.jaw_idx, rig.jaw_w, "x", rig.jaw_pivot, rig.jaw_rate)
+    for tag, idx in rig.eye_idx.items():
+        yaw, pitch = _EYEBALL_FAPS[tag][:2]
+        ones = np.ones(len(idx))
+        add_rot(yaw, idx, ones, "y", rig.eye_centre[tag], au)
+        add_rot(pitch, idx, ones, "x", rig.eye_centre[tag], au)
+    if len(rig.tongue_idx):
+        add_rot("tongue_roll", rig.tongue_idx, rig.tongue_w, "z", rig.tongue_axis, au)
+    for name, axis in (("head_pitch", "x"), ("head_yaw", "y"), ("head_roll", "z")):
+        add_rot(name, rig.head_idx, rig.head_w, axis, rig.head_centre, au)
+    T[:, :, :spec.FIRST_LOW_LEVEL - 1] = 0.0
+    return T

@@ -1,0 +1,879 @@
+"""fapkit's generic head, built procedurally (no third-party mesh, no data files needed).
+
+The head is made of parts, each a small parametric surface written here:
+
+* ``skin``: one grid surface of horizontal cross-sections (rows of constant height y, columns
+  of constant azimuth around the vertical axis), capped at the top of the skull and at the bottom
+  of the neck. Each cross-section is a superellipse (half-width W, front depth F, back depth B,
+  all functions of y); the face is a height field added in front (nose, brows, cheekbones, lips,
+  chin). The mouth and the two eyes are *slits* cut along a grid row: the row's vertices between
+  the two corners are duplicated, so upper and lower lip (and eyelid) are separate surfaces that
+  touch in the neutral face (data-model.md section 1: "lips in contact"). The eye slits are then
+  opened to the iris diameter ("eyelids tangent to the iris"), and the lids lie on a shell
+  around the eyeball.
+* ``mouth_cavity``: a tube extruded inward from the lip slit (its first rings are the inner
+  surface of the lips), closed at the back; its normals point into the mouth, so through an open
+  mouth one sees its far wall, the teeth and the tongue.
+* ``l_eye_socket``/``r_eye_socket``: rings from each lid margin towards the eyeball centre,
+  closed behind it (a dark lash line along the margin, pink conjunctiva in the corners), so no
+  line of sight between lid and eyeball reaches the inside of the head.
+* ``l_eyeball``/``r_eyeball``: spheres with the pole at the front, so the pupil and iris borders
+  are latitude rings (pupil diameter = iris diameter / 3, data-model.md section 1).
+* ``upper_teeth``/``lower_teeth`` (arches of rectangular section; ``teeth`` is both), ``tongue``
+  (a flattened ellipsoid whose tip touches the boundary between the teeth), ``l_ear``/``r_ear``
+  (dished ellipsoids, wider at the top, standing out at the back edge).
+
+Skin, mouth cavity and eye sockets form one closed surface with outward normals (the cavity and
+sockets face into the openings); every other part is closed on its own. Colours are per vertex:
+skin, painted hair and eyebrows, lips, nostrils, iris, pupil, sclera, teeth, tongue.
+
+Feature points not on a surface: 7.1 (a position, no vertex). 11.5 (hair thickness above 11.4) is
+the same vertex as 11.4, the hair being painted on.
+
+All 84 MPEG-4 feature points are picked on the parts by construction (spec/feature_points.csv
+wording), so the FAPU follow from the standard's definitions (spec/fapu.csv). Units are
+millimetres; axes are the neutral face's (x to the face's own left, y up, z forward); the
+origin is feature point 7.1 (top of the spine, the centre of head rotation).
+
+Everything is deterministic: the same numpy code gives the same arrays, which are shipped in
+``fapkit/face/data/generic_head.npz`` (a test rebuilds and compares).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# ------------------------------------------------------------------------------- dimensions
+# Design frame: y = 0 at pupil height, z = 0 near the ear; shifted to 7.1 at the end. Values are
+# adult averages in mm, chosen by eye (no anthropometric table is copied).
+EYE_X = 31.0            # pupil x: ES0 = 62 mm
+EYE_Z = 66.0            # eyeball centre depth
+EYEBALL_R = 12.0
+IRIS_R = 5.75           # IRISD0 = 11.5 mm
+LID_R = 13.6            # lid shell radius around the eyeball centre (y-z)
+LID_RX = 14.0           # lid shell half-width (x); the eye opening is +-EYE_HALF wide
+EYE_HALF = 11.8
+MOUTH_Y = -72.0         # lip line (2.2 / 2.3)
+MOUTH_HALF = 22.0       # slit half-width (inner lip corners)
+NOSE_Y = -50.0          # subnasale 9.15: ENS0 = 50, MNS0 = 22
+CHIN_Y = -119.0
+TOP_Y = 112.0
+NECK_Y = -178.0
+SPINE = np.array([0.0, -42.0, -24.0])   # feature point 7.1 in the design frame
+
+SKIN = np.array([0.86, 0.66, 0.55])
+LIPS = np.array([0.70, 0.36, 0.36])
+LIP_INNER = np.array([0.55, 0.22, 0.24])
+CAVITY = np.array([0.22, 0.05, 0.06])
+BROW = np.array([0.25, 0.16, 0.11])
+HAIR = np.array([0.22, 0.14, 0.09])
+SCLERA = np.array([0.94, 0.92, 0.88])
+IRIS = np.array([0.30, 0.42, 0.55])
+PUPIL = np.array([0.03, 0.03, 0.04])
+TEETH = np.array([0.93, 0.91, 0.82])
+TONGUE = np.array([0.74, 0.36, 0.38])
+NOSTRIL = np.array([0.40, 0.22, 0.20])
+EAR = np.array([0.87, 0.61, 0.53])
+SOCKET = np.array([0.80, 0.62, 0.58])      # conjunctiva / caruncle seen in the eye corners
+
+
+def _smoothstep(e0, e1, x):
+    t = np.clip((np.asarray(x, dtype=np.float64) - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _curve(x, xk, yk):
+    """Monotone cubic (PCHIP) through the knots, constant beyond them: profiles without the kinks
+    that linear interpolation would show as bands in smooth shading."""
+    from scipy.interpolate import PchipInterpolator
+    xk = np.asarray(xk, np.float64)
+    x = np.clip(np.asarray(x, np.float64), xk[0], xk[-1])
+    return PchipInterpolator(xk, np.asarray(yk, np.float64))(x)
+
+
+def _gauss(x, y, x0, y0, sx, sy):
+    return np.exp(-((x - x0) / sx) ** 2 - ((y - y0) / sy) ** 2)
+
+
+# ------------------------------------------------------------------------------ the grid
+def _rows() -> np.ndarray:
+    """Heights of the skin rows, top to bottom (design frame, mm), float64 (Nr,).
+
+    Dense where the face has detail (eyes, nose tip, lips); the eye row (y = 0) and the mouth row
+    (MOUTH_Y) are hit exactly because the slits are cut along them.
+    """
+    cap = 15.0 + 97.0 * np.sin(np.radians(np.linspace(84.0, 36.0, 11)))
+    knots = [(cap[-1], 60.0, 3), (60.0, 12.0, 4.2), (12.0, 0.0, 1.5), (0.0, -10.0, 1.5),
+             (-10.0, -36.0, 3.4), (-36.0, -53.0, 2.0), (-53.0, -62.0, 2.4),
+             (-62.0, MOUTH_Y, 1.5), (MOUTH_Y, -86.0, 1.6), (-86.0, -112.0, 3.5),
+             (-112.0, -126.0, 2.6), (-126.0, NECK_Y, 10.0)]
+    ys = list(cap[:-1])
+    for a, b, h in knots:
+        n = max(int(np.ceil(abs(a - b) / h)), 1)
+        ys.extend(np.linspace(a, b, n + 1)[:-1])
+    ys.append(NECK_Y)
+    return np.array(ys)
+
+
+def _columns(n_half: int = 40) -> np.ndarray:
+    """Azimuths of the skin columns (radians; 0 = front, positive towards +x), float64 (2n,).
+
+    Mirror-symmetric (column ``k`` and ``-k`` are mirror images) with a column at 0 and at pi;
+    about 2.5 mm apart on the face and coarser at the back.
+    """
+    a = np.linspace(0.0, np.pi, 4001)
+    dens = 0.28 + 0.72 * (1.0 - _smoothstep(0.75, 1.45, a))
+    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(a))])
+    half = np.interp(np.linspace(0.0, cdf[-1], n_half + 1), cdf, a)
+    return np.concatenate([half, -half[-2:0:-1]])
+
+
+def _section(y):
+    """Cross-section parameters at height(s) y: half-width W, front and back depth, centre z,
+    superellipse exponent. Arrays shaped like y."""
+    y = np.asarray(y, dtype=np.float64)
+    t = np.clip((y - 15.0) / (TOP_Y - 15.0), 0.0, 1.0)
+    cran = np.sqrt(np.clip(1.0 - t * t, 0.0, 1.0))
+    yk = [NECK_Y, -140, -127, -123, -119, -113, -106, -96, -86, -72, -56, -40, -20, 0, 15]
+    W = _curve(y, yk, [52, 48, 48, 49, 51, 51, 52, 54, 56, 60, 65, 68, 72, 75, 76])
+    zf = _curve(y, yk, [33, 32, 36, 48, 68, 77, 81, 83, 83, 86, 85, 83, 83, 86, 90])
+    zb = _curve(y, yk, [-62, -60, -62, -64, -67, -68, -70, -72, -76, -80, -88, -97, -104, -108, -110])
+    zc = _curve(y, [NECK_Y, -126, -72, 15], [-18, -18, -10, -10])
+    p = _curve(y, [NECK_Y, -126, -100, -60, 15, 60, TOP_Y], [2.0, 2.0, 2.3, 2.5, 2.4, 2.2, 2.0])
+    high = y > 15.0
+    W = np.where(high, 76.0 * cran, W)
+    F = np.where(high, 100.0 * cran, zf - zc)
+    B = np.where(high, 100.0 * cran, zc - zb)
+    return W, F, B, zc, p
+
+
+def _front_z(x, y):
+    """The face as a height field: z of the front surface at (x, y), mm (design frame)."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    W, F, _, zc, p = _section(y)
+    u = np.clip(np.abs(x) / W, 0.0, 1.0)
+    z = zc + F * (1.0 - u ** p) ** (1.0 / p)
+    ax = np.abs(x)
+    # brow ridge and glabella
+    z = z + 3.5 * _gauss(ax, y, 30, 17, 20, 5.5) + 1.5 * _gauss(x, y, 0, 12, 10, 6)
+    # cheekbones and cheeks
+    z = z + 4.0 * _gauss(ax, y, 44, -20, 13, 10) + 2.5 * _gauss(ax, y, 37, -52, 14, 13)
+    # the mouth region follows the dental arch: corners sit back from the lip front
+    z = z - 10.0 * (1.0 - np.exp(-(x / 22.0) ** 2)) * _gauss(0, y, 0, MOUTH_Y - 4, 1, 24)
+    # lips, labiomental fold, chin
+    z = z + 2.8 * _gauss(x, y, 0, MOUTH_Y + 4.5, 17, 3.8) + 3.6 * _gauss(x, y, 0, MOUTH_Y - 5, 16, 4.2)
+    z = z - 1.0 * _gauss(x, y, 0, MOUTH_Y, 22, 1.0)
+    z = z - 3.0 * _gauss(x, y, 0, MOUTH_Y - 15, 17, 3.5) + 6.0 * _gauss(x, y, 0, -101, 14, 8)
+    z = z + 1.5 * _gauss(x, y, 0, MOUTH_Y + 12, 5, 5)   # philtrum
+    # nose: bridge to tip, profile P(y) over a cosine cross-profile of half-width hw(y)
+    yk = [-51.0, -48.0, -44.0, -40.0, -35.0, -25.0, -10.0, 0.0, 6.0]   # increasing
+    P = _curve(y, yk, [0.0, 9.0, 19.0, 22.5, 20.5, 14.5, 7.0, 2.5, 0.0])
+    hw = _curve(y, yk, [14.0, 14.0, 13.0, 11.0, 10.0, 8.5, 8.0, 8.0, 8.0])
+    c = np.clip(ax / hw, 0.0, 1.0)
+    z = z + P * 0.5 * (1.0 + np.cos(np.pi * c))
+    z = z + 6.0 * _gauss(ax, y, 12.5, -44.5, 5.0, 4.5)        # alae (nostril wings)
+    return z
+
+
+def _lid_shell_z(x, y, side):
+    """z of the lid shell (ellipsoid around the eyeball centre), or the centre depth outside."""
+    xc = side * EYE_X
+    q = 1.0 - ((x - xc) / LID_RX) ** 2 - (y / LID_R) ** 2
+    return EYE_Z + LID_R * np.sqrt(np.clip(q, 0.0, None))
+
+
+def _eye_blend(x, y, side):
+    xc = side * EYE_X
+    rho = np.sqrt(((x - xc) / LID_RX) ** 2 + (y / LID_R) ** 2)
+    return 1.0 - _smoothstep(0.62, 1.05, rho)
+
+
+def _skin_z(x, y):
+    """Front z including the eye sockets (lid shells blended into the face)."""
+    z = _front_z(x, y)
+    for side in (1.0, -1.0):
+        m = _eye_blend(x, y, side)
+        z = np.where(m > 0, (1 - m) * z + m * _lid_shell_z(x, y, side), z)
+    return z
+
+
+# ----------------------------------------------------------------------------- the builder
+class _Mesh:
+    """Accumulates parts: vertices, faces, colours and named vertex sets."""
+
+    def __init__(self):
+        self.v, self.f, self.c = [], [], []
+        self.n = 0
+        self.parts = {}
+
+    def add(self, name, verts, faces, colors):
+        verts = np.asarray(verts, np.float64)
+        base = self.n
+        self.v.append(verts)
+        self.f.append(np.asarray(faces, np.int64) + base)
+        self.c.append(np.asarray(colors, np.float64))
+        self.parts[name] = np.arange(base, base + len(verts))
+        self.n += len(verts)
+        return base
+
+
+def _orient(verts, faces, outward_of=None, inward_to=None):
+    """Flip the winding of all ``faces`` when most normals point the wrong way."""
+    tri = verts[faces]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    cen = tri.mean(axis=1)
+    if outward_of is not None:
+        score = np.einsum("ij,ij->i", nrm, cen - outward_of(cen))
+    else:
+        score = np.einsum("ij,ij->i", nrm, inward_to(cen) - cen)
+    return faces if np.sum(score > 0) >= np.sum(score < 0) else faces[:, ::-1].copy()
+
+
+def _orient_closed(verts, faces):
+    """Flip a closed part's winding when its signed volume is negative (normals inward)."""
+    t = verts[faces]
+    vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0
+    return faces if vol > 0 else faces[:, ::-1].copy()
+
+
+def _uv_sphere(n_lat_angles, n_lon):
+    """Unit sphere with poles on +z (index 0) and -z (last); ``n_lat_angles`` are the polar
+    angles (radians) of the rings in between. Returns (verts (N,3), faces (M,3), ring index)."""
+    th = np.asarray(n_lat_angles)
+    ph = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
+    verts = [np.array([[0.0, 0.0, 1.0]])]
+    ring = [np.array([0])]
+    for i, t in enumerate(th):
+        verts.append(np.stack([np.sin(t) * np.cos(ph), np.sin(t) * np.sin(ph),
+                               np.full(n_lon, np.cos(t))], axis=1))
+        ring.append(np.full(n_lon, i + 1))
+    verts.append(np.array([[0.0, 0.0, -1.0]]))
+    ring.append(np.array([len(th) + 1]))
+    V = np.concatenate(verts)
+    faces = []
+    for j in range(n_lon):
+        faces.append((0, 1 + j, 1 + (j + 1) % n_lon))
+    for i in range(len(th) - 1):
+        a, b = 1 + i * n_lon, 1 + (i + 1) * n_lon
+        for j in range(n_lon):
+            j2 = (j + 1) % n_lon
+            faces.append((a + j, b + j, b + j2))
+            faces.append((a + j, b + j2, a + j2))
+    last = 1 + (len(th) - 1) * n_lon
+    for j in range(n_lon):
+        faces.append((last + j, len(V) - 1, last + (j + 1) % n_lon))
+    return V, np.array(faces), np.concatenate(ring)
+
+
+def build_generic_head() -> dict:
+    """Build the generic head's arrays.
+
+    Returns
+    -------
+    dict with
+        ``vertices`` float64 (V, 3) mm, ``faces`` int32 (F, 3), ``colors`` float32 (V, 3),
+        ``parts`` dict name -> int32 indices, ``fp_vertex`` dict FP -> vertex index,
+        ``fp_position`` dict FP -> float64 (3,) for points that are not vertices (7.1),
+        ``rig`` dict of extra rigging hints (eye centres, slit pairs, jaw weights) used by
+        :func:`fapkit.face.deform.build_rig`.
+    """
+    m = _Mesh()
+    rows = _rows()
+    cols = _columns()
+    nr, nc = len(rows), len(cols)
+    W, F, B, zc, p = _section(rows)
+    sa, ca = np.sin(cols), np.cos(cols)
+    X = np.zeros((nr, nc))
+    Z = np.zeros((nr, nc))
+    for r in range(nr):
+        D = np.where(ca >= 0, F[r], B[r])
+        rad = 1.0 / ((np.abs(sa) / W[r]) ** p[r] + (np.abs(ca) / D) ** p[r]) ** (1.0 / p[r])
+        X[r] = rad * sa
+        Z[r] = zc[r] + rad * ca
+    Y = np.repeat(rows[:, None], nc, axis=1)
+    front = _smoothstep(0.15, 0.55, ca)[None, :] * np.ones((nr, 1))
+
+    r_eye = int(np.argmin(np.abs(rows - 0.0)))
+    r_mouth = int(np.argmin(np.abs(rows - MOUTH_Y)))
+    c_front = np.where(ca > 0.3)[0]
+
+    def slit_cols(row, x0, half):
+        xs = X[row]
+        inner = [c for c in c_front if abs(xs[c] - x0) < half]
+        inner = sorted(inner, key=lambda c: xs[c])
+        lo = min(inner, key=lambda c: xs[c])
+        hi = max(inner, key=lambda c: xs[c])
+        # corners: the next front column outward on either side
+        left_c = min((c for c in c_front if xs[c] > xs[hi]), key=lambda c: xs[c])
+        right_c = max((c for c in c_front if xs[c] < xs[lo]), key=lambda c: xs[c])
+        return inner, left_c, right_c
+
+    mouth_in, mouth_lc, mouth_rc = slit_cols(r_mouth, 0.0, MOUTH_HALF)
+    eyes = {}
+    for side, tag in ((1.0, "l"), (-1.0, "r")):
+        eyes[tag] = slit_cols(r_eye, side * EYE_X, EYE_HALF)
+
+    # Open the eye slits: lids pushed apart to the iris diameter at the pupil (section 1 of
+    # data-model.md: "eyelids tangent to the iris"); the push fades over DPUSH mm so rows keep
+    # their order.
+    DPUSH = 11.0
+    dup_y = {}   # (row, col) of a slit vertex -> y of its lower duplicate
+    for tag, side in (("l", 1.0), ("r", -1.0)):
+        inner, lc, rc = eyes[tag]
+        x_in = X[r_eye, inner]
+        xc = side * EYE_X
+        t = np.clip((X[r_eye] - xc) / (abs(X[r_eye, lc] - X[r_eye, rc]) / 2.0), -1.0, 1.0)
+        # almond: the upper lid peaks slightly towards the nose
+        up = IRIS_R * (1.0 - t ** 2) ** 0.75 * (1.0 - 0.06 * t * side)
+        lo = IRIS_R * (1.0 - t ** 2) ** 0.9
+        span = np.zeros(nc, bool)
+        span[inner] = True
+        # the pupil sits exactly between the lids at the centre column
+        c_mid = inner[int(np.argmin(np.abs(x_in - xc)))]
+        up = np.where(span, up, 0.0)
+        lo = np.where(span, lo, 0.0)
+        up[c_mid] = lo[c_mid] = IRIS_R
+        for r in range(nr):
+            d = rows[r] - rows[r_eye]
+            if 0 < d < DPUSH:
+                Y[r] += up * (1 - d / DPUSH)
+            elif -DPUSH < d < 0:
+                Y[r] -= lo * (1 + d / DPUSH)
+        Y[r_eye] += up
+        for c in inner:
+            dup_y[(r_eye, c)] = rows[r_eye] - lo[c]
+        eyes[tag] = (inner, lc, rc, c_mid)
+
+    # front z from the height field (with eye sockets) where the face is
+    Zf = _skin_z(X, Y)
+    Z = np.where(front > 0, (1 - front) * Z + front * np.maximum(Zf, Z - 50), Z)
+
+    # ---- skin vertex list: pole, grid, bottom centre, then lower duplicates of slit vertices
+    grid = np.stack([X, Y, Z], axis=-1)
+    gid = 1 + np.arange(nr * nc).reshape(nr, nc)
+    verts = [np.array([[0.0, TOP_Y, -10.0]]), grid.reshape(-1, 3),
+             np.array([[0.0, NECK_Y, zc[-1]]])]
+    bottom = 1 + nr * nc
+    nxt = bottom + 1
+    lower = {}
+    slits = [(r_mouth, mouth_in)] + [(r_eye, eyes[t][0]) for t in ("l", "r")]
+    for r, inner in slits:
+        for c in inner:
+            p0 = grid[r, c].copy()
+            if (r, c) in dup_y:
+                p0[1] = dup_y[(r, c)]
+                p0[2] = _skin_z(p0[0], p0[1]) if front[r, c] >= 1 else p0[2]
+            verts.append(p0[None])
+            lower[(r, c)] = nxt
+            nxt += 1
+    skin_v = np.concatenate(verts)
+    faces = []
+    for c in range(nc):
+        faces.append((0, gid[0, (c + 1) % nc], gid[0, c]))
+    for r in range(nr - 1):
+        for c in range(nc):
+            c2 = (c + 1) % nc
+            a, b = gid[r, c], gid[r, c2]
+            d, e = gid[r + 1, c], gid[r + 1, c2]
+            # the band just below a slit row uses the lower duplicates
+            a = lower.get((r, c), a)
+            b = lower.get((r, c2), b)
+            faces.append((a, b, e))
+            faces.append((a, e, d))
+    for c in range(nc):
+        faces.append((gid[-1, c], gid[-1, (c + 1) % nc], bottom))
+    skin_f = np.array(faces)
+    head_centre = lambda cen: np.stack([np.zeros(len(cen)), np.clip(cen[:, 1], -150, 40),
+                                        np.full(len(cen), -10.0)], axis=1)
+    skin_f = _orient(skin_v, skin_f, outward_of=head_centre)
+
+    # ---- skin colours: skin, lips, brows, hair, nostrils
+    xs, ys, zs = skin_v[:, 0], skin_v[:, 1], skin_v[:, 2]
+    az = np.arctan2(xs, zs - (-10.0))
+    col = np.tile(SKIN, (len(skin_v), 1))
+    ax = np.abs(xs)
+    frontal = zs > 20
+    # lips: between the slit and the vermilion borders (Cupid's bow on the upper lip)
+    tcorner = np.clip(ax / (MOUTH_HALF + 2.5), 0, 1)
+    top_border = MOUTH_Y + (6.0 + 1.2 * _gauss(ax, 0, 6.0, 0, 3.0, 1) - 0.8 * _gauss(ax, 0, 0, 0, 2.5, 1)) \
+        * (1 - tcorner ** 2) ** 0.6
+    bot_border = MOUTH_Y - 9.0 * (1 - tcorner ** 2) ** 0.55
+    lipm = frontal & (ax < MOUTH_HALF + 3.0)
+    lw = np.minimum(_smoothstep(top_border + 0.8, top_border - 0.8, ys),
+                    _smoothstep(bot_border - 0.8, bot_border + 0.8, ys)) * lipm
+    col = col * (1 - lw[:, None]) + LIPS * lw[:, None]
+    # brows: a band along a curve from the inner end (x 16) over the top to the outer end (x 48)
+    bx = np.clip((ax - 16.0) / 32.0, 0, 1)
+    brow_y = 13.5 + 8.0 * np.sin(np.pi * (0.15 + 0.75 * bx)) - 2.0 * bx
+    half_t = 3.0 * (1 - 0.6 * bx)
+    bw = _smoothstep(half_t + 1.0, half_t - 0.5, np.abs(ys - brow_y)) * (ax > 14) * (ax < 50) * frontal
+    bw = bw * _smoothstep(14, 17, ax) * _smoothstep(50, 46, ax)
+    col = col * (1 - bw[:, None]) + BROW * bw[:, None]
+    # hair: above a hairline that is high on the forehead, low at the back
+    aa = np.abs(az)
+    hair_y = np.where(aa < np.pi / 2, 62.0 - 40.0 * _smoothstep(0.3, np.pi / 2, aa) + 4 * _smoothstep(0.2, 0.6, aa),
+                      22.0 - 70.0 * _smoothstep(np.pi / 2, np.pi * 0.85, aa))
+    # a softer edge where the grid is coarse (sides and back), so the hairline does not step
+    soft = 1.5 + 7.0 * _smoothstep(0.5, 2.0, aa)
+    hw_ = _smoothstep(hair_y - soft, hair_y + soft + 0.5, ys)
+    col = col * (1 - hw_[:, None]) + HAIR * hw_[:, None]
+    # nostrils: darker patches under the nose
+    nw = np.clip(1.4 * _gauss(ax, ys, 6.5, NOSE_Y + 2.0, 3.0, 1.8), 0, 1) * frontal * (ys < NOSE_Y + 5)
+    col = col * (1 - nw[:, None]) + NOSTRIL * nw[:, None]
+    skin_c = col
+    sbase = m.add("skin", skin_v, skin_f, skin_c)
+
+    def gv(r, c):
+        return sbase + gid[r, c]
+
+    def lv(r, c):
+        return sbase + lower[(r, c)]
+
+    # ---- mouth cavity: rings extruded inward from the lip slit loop
+    loop = [("c", mouth_lc)] + [("u", c) for c in sorted(mouth_in, key=lambda c: -X[r_mouth, c])] \
+        + [("c", mouth_rc)] + [("l", c) for c in sorted(mouth_in, key=lambda c: X[r_mouth, c])]
+    loop_ids = [gv(r_mouth, c) if s != "l" else lv(r_mouth, c) for s, c in loop]
+    loop_pos = np.array([grid[r_mouth, c] for _, c in loop])
+    side = np.array([{"u": 1.0, "l": -1.0, "c": 0.0}[s] for s, _ in loop])
+    xcorner = abs(X[r_mouth, mouth_lc])
+    rings_spec = [(1.8, 2.2, 1.0, LIPS * 0.85), (4.0, 5.0, 1.0, LIP_INNER), (7.0, 11.0, 1.03, CAVITY * 1.4),
+                  (13.0, 15.0, 1.1, CAVITY), (24.0, 16.5, 1.05, CAVITY), (36.0, 13.0, 0.85, CAVITY * 0.8),
+                  (45.0, 7.0, 0.5, CAVITY * 0.6)]
+    cav_v, cav_c = [], []
+    for d, h, s, cc in rings_spec:
+        e = (1.0 - np.clip(np.abs(loop_pos[:, 0]) / xcorner, 0, 1) ** 2) ** 0.35
+        ring = np.stack([loop_pos[:, 0] * s, MOUTH_Y + side * h * e, loop_pos[:, 2] - d], axis=1)
+        # corner points of the first rings sit a little inside the corner so no face is flat
+        ring[side == 0, 0] *= min(1.0, s) * (1 - 0.03 * d / 10)
+        cav_v.append(ring)
+        cav_c.append(np.tile(cc, (len(ring), 1)))
+    L = len(loop)
+    back_z = loop_pos[:, 2].max() - 50.0
+    cav_v.append(np.array([[0.0, MOUTH_Y, back_z]]))
+    cav_c.append(CAVITY[None] * 0.5)
+    cav_v = np.concatenate(cav_v)
+    cav_c = np.concatenate(cav_c)
+    cbase = m.n
+    # face indices in the global numbering: ring 0 is the slit itself (skin vertices)
+    ring_ids = [np.array(loop_ids)] + [cbase + k * L + np.arange(L) for k in range(len(rings_spec))]
+    cf = []
+    for k in range(len(ring_ids) - 1):
+        A, Bq = ring_ids[k], ring_ids[k + 1]
+        for j in range(L):
+            j2 = (j + 1) % L
+            cf.append((A[j], A[j2], Bq[j2]))
+            cf.append((A[j], Bq[j2], Bq[j]))
+    centre = cbase + len(cav_v) - 1
+    for j in range(L):
+        cf.append((ring_ids[-1][j], ring_ids[-1][(j + 1) % L], centre))
+    cf = np.array(cf)
+    allv = np.concatenate(m.v + [cav_v])
+    axis_pt = lambda cen: np.stack([np.zeros(len(cen)), np.full(len(cen), MOUTH_Y), cen[:, 2]], axis=1)
+    cf = _orient(allv, cf, inward_to=axis_pt)
+    m.v.append(cav_v)
+    m.f.append(cf)
+    m.c.append(cav_c)
+    m.parts["mouth_cavity"] = np.arange(cbase, cbase + len(cav_v))
+    m.n += len(cav_v)
+    cav_lower = np.concatenate([ring_ids[k][side < 0] for k in range(1, len(ring_ids))])
+    cav_upper = np.concatenate([ring_ids[k][side > 0] for k in range(1, len(ring_ids))])
+
+    # ---- eye sockets: two rings from each lid margin towards the eyeball centre, so no line of
+    # sight through the gap between lid and eyeball reaches the inside of the head. The first
+    # ring shows as a dark lash line along the margin; the second lies inside the eyeball.
+    socket_rings = {}
+    for tag, sgn in (("l", 1.0), ("r", -1.0)):
+        inner, lc, rc, c_mid = eyes[tag]
+        loop_e = [("c", lc)] + [("u", c) for c in sorted(inner, key=lambda c: -X[r_eye, c])] \
+            + [("c", rc)] + [("l", c) for c in sorted(inner, key=lambda c: X[r_eye, c])]
+        ids0 = [gv(r_eye, c) if s_ != "l" else lv(r_eye, c) for s_, c in loop_e]
+        allv = np.concatenate(m.v)
+        centre_e = np.array([sgn * EYE_X, 0.0, EYE_Z])
+        P0 = allv[ids0]
+        ring_v = []
+        for scale in (0.95, 0.85, 0.55):
+            ring_v.append(centre_e + (P0 - centre_e) * scale)
+        ring_v.append(centre_e[None] - [0.0, 0.0, 4.0])
+        base = m.n
+        rv = np.concatenate(ring_v)
+        Ls = len(loop_e)
+        rids = [np.array(ids0)] + [base + k * Ls + np.arange(Ls) for k in range(3)]
+        sf = []
+        for k in range(3):
+            A_, B_ = rids[k], rids[k + 1]
+            for j in range(Ls):
+                j2 = (j + 1) % Ls
+                sf.append((A_[j], A_[j2], B_[j2]))
+                sf.append((A_[j], B_[j2], B_[j]))
+        # closed behind the eyeball: every line of sight through the lids ends on eye or socket
+        for j in range(Ls):
+            sf.append((rids[3][j], rids[3][(j + 1) % Ls], base + 3 * Ls))
+        sf = np.array(sf)
+        gaze = lambda cen, ce=centre_e: np.stack([np.full(len(cen), ce[0]), np.full(len(cen), ce[1]), cen[:, 2]], 1)
+        sf = _orient(np.concatenate([allv, rv]), sf, inward_to=gaze)
+        m.v.append(rv)
+        m.f.append(sf)
+        m.c.append(np.concatenate([np.tile(BROW * 0.8, (Ls, 1)), np.tile(SOCKET, (2 * Ls + 1, 1))]))
+        m.parts[f"{tag}_eye_socket"] = np.arange(base, base + len(rv))
+        m.n += len(rv)
+        socket_rings[tag] = (loop_e, rids)
+
+    # ---- eyeballs
+    a_p = np.arcsin(IRIS_R / 3.0 / EYEBALL_R)
+    a_i = np.arcsin(IRIS_R / EYEBALL_R)
+    lat = np.array([0.85 * a_p, 1.08 * a_p, 0.6 * a_i, 0.96 * a_i, 1.06 * a_i, np.radians(45), np.radians(70),
+                    np.radians(95), np.radians(125), np.radians(155)])
+    sv, sfc, ring = _uv_sphere(lat, 22)
+    ring_col = {0: PUPIL, 1: PUPIL, 2: IRIS * 0.8, 3: IRIS, 4: IRIS * 0.85}
+    eye_info = {}
+    for tag, sgn in (("l", 1.0), ("r", -1.0)):
+        centre_e = np.array([sgn * EYE_X, 0.0, EYE_Z])
+        ev = centre_e + EYEBALL_R * sv
+        ec = np.array([ring_col.get(int(k), SCLERA) for k in ring])
+        base = m.add(f"{tag}_eyeball", ev, _orient_closed(ev, sfc), ec)
+        eye_info[tag] = dict(centre=centre_e, pupil=base, rings=ring.copy(), base=base)
+
+    # ---- teeth: arches of rectangular cross-section
+    z_lip = grid[r_mouth, 0, 2]
+    t_b = MOUTH_Y - 0.6
+    z0 = z_lip - 8.0
+
+    def arch(y_top, y_bot, name, color):
+        ts = np.linspace(-1.25, 1.25, 27)
+        ax_ = 22.0 * np.sin(ts)
+        az_ = z0 - 15.0 * (1 - np.cos(ts))
+        # outward normal of the arch in x-z
+        tx, tz = 22.0 * np.cos(ts), 15.0 * np.sin(ts)
+        nx, nz = -tz, tx
+        nn = np.hypot(nx, nz)
+        nx, nz = -nx / nn, -nz / nn
+        nx, nz = np.where(nz < 0, -nx, nx), np.where(nz < 0, -nz, nz)
+        thick = 3.0
+        corners = [(0.0, y_top), (0.0, y_bot), (-thick, y_bot), (-thick, y_top)]
+        vv = []
+        for off, yy in corners:
+            vv.append(np.stack([ax_ + off * nx, np.full_like(ax_, yy), az_ + off * nz], axis=1))
+        vv = np.stack(vv, axis=1).reshape(-1, 3)   # station-major: 4 per station
+        ff = []
+        n = len(ts)
+        for i in range(n - 1):
+            for k in range(4):
+                a0, a1 = 4 * i + k, 4 * i + (k + 1) % 4
+                b0, b1 = a0 + 4, a1 + 4
+                ff.append((a0, b0, b1))
+                ff.append((a0, b1, a1))
+        for cap_i, flip in ((0, True), (n - 1, False)):
+            q = [4 * cap_i + k for k in range(4)]
+            t1, t2 = (q[0], q[1], q[2]), (q[0], q[2], q[3])
+            ff += [t1[::-1], t2[::-1]] if flip else [t1, t2]
+        ff = np.array(ff)
+        ff = _orient_closed(vv, ff)
+        shade = 1.0 - 0.25 * np.clip(np.abs(np.repeat(ts, 4)) / 1.25, 0, 1)
+        cc = np.clip(color[None] * shade[:, None], 0, 1)
+        base = m.add(name, vv, ff, cc)
+        mid_station = n // 2
+        return base, mid_station
+
+    ut_base, mid_st = arch(t_b + 10.0, t_b, "upper_teeth", TEETH)
+    lt_base, _ = arch(t_b - 0.3, t_b - 9.5, "lower_teeth", TEETH * 0.97)
+
+    # ---- tongue: flattened ellipsoid, tip raised to the boundary between the teeth
+    tv, tf, tring = _uv_sphere(np.radians(np.linspace(14, 166, 11)), 18)
+    semi = np.array([16.5, 6.0, 20.0])
+    tip_z = z0 - 3.6
+    tcen = np.array([0.0, t_b - 8.5, tip_z - semi[2]])
+    tpos = tcen + tv * semi
+    raise_ = 7.0 * _smoothstep(-0.2, 1.0, tv[:, 2])
+    tpos[:, 1] += raise_
+    tf = _orient(tpos, tf, outward_of=lambda cen: np.stack(
+        [np.zeros(len(cen)), t_b - 8.5 + 7.0 * _smoothstep(-0.2, 1.0, (cen[:, 2] - tcen[2]) / semi[2]),
+         np.clip(cen[:, 2], tcen[2] - 15, tcen[2] + 15)], axis=1))
+    tf = _orient_closed(tpos, tf)
+    shade = 0.85 + 0.15 * (tv[:, 1] > 0)
+    tg_base = m.add("tongue", tpos, tf, TONGUE[None] * shade[:, None])
+
+    # ---- ears: flattened, dished ellipsoids standing out at the back edge
+    ev_, ef_, ering = _uv_sphere(np.radians(np.linspace(15, 165, 9)), 18)
+    ear_info = {}
+    for tag, sgn in (("l", 1.0), ("r", -1.0)):
+        y_e, z_e = -22.0, -17.0
+        Wy, Fy, By, zcy, py = _section(np.array([y_e]))
+        dz = abs(z_e - zcy[0]) / By[0]
+        x_skin = Wy[0] * (1 - dz ** py[0]) ** (1 / py[0])
+        beta = np.radians(22.0)
+        # local axes: n = thickness (outward), v = up, u = width (towards the front)
+        loc = ev_ * np.array([4.5, 17.0, 30.0])       # sphere z = pole axis -> ear height
+        nloc, uloc, vloc = loc[:, 0], loc[:, 1], loc[:, 2]
+        # an ear is wider at the top than at the lobe, and leans back a little
+        uloc = uloc * (1.0 + 0.18 * vloc / 30.0) - 0.2 * vloc
+        dish = 3.2 * np.exp(-((uloc + 2.0) / 8.0) ** 2 - ((vloc + 3.0) / 14.0) ** 2) * (nloc > 0)
+        nloc = nloc - dish
+        nloc = nloc + 1.5 * np.exp(-((np.hypot(uloc / 17.0, vloc / 30.0) - 0.92) / 0.1) ** 2)  # rim
+        uhat = np.array([-sgn * np.sin(beta), 0.0, np.cos(beta)])
+        nhat = np.array([sgn * np.cos(beta), 0.0, np.sin(beta)])
+        vhat = np.array([0.0, 1.0, 0.0])
+        C = np.array([sgn * (x_skin - 1.5 + 17.0 * np.sin(beta)), y_e, z_e])
+        pos = C + nloc[:, None] * nhat + uloc[:, None] * uhat + vloc[:, None] * vhat
+        ef = ef_.copy()
+        if sgn < 0:
+            ef = ef[:, ::-1]
+        ef = _orient_closed(pos, ef)
+        base = m.add(f"{tag}_ear", pos, ef, np.tile(EAR, (len(pos), 1)))
+        ear_info[tag] = dict(base=base, pos=pos, uloc=uloc, vloc=vloc, nloc=nloc)
+
+    V = np.concatenate(m.v)
+    Fc = np.concatenate(m.f)
+    Cc = np.concatenate(m.c)
+
+    # ---- feature points (spec/feature_points.csv wording; data-model.md section 8)
+    fp = {}
+    skin_ids = m.parts["skin"]
+    grid_front = np.array([gv(r, c) for r in range(nr) for c in range(nc) if ca[c] > 0.2])
+
+    def near(x, y, pool=grid_front):
+        d = (V[pool, 0] - x) ** 2 + (V[pool, 1] - y) ** 2
+        return int(pool[np.argmin(d)])
+
+    def near3(p, pool):
+        return int(pool[np.argmin(np.sum((V[pool] - np.asarray(p)) ** 2, axis=1))])
+
+    c0 = 0  # the front column (azimuth 0)
+    r_chin = int(np.argmin(np.abs(rows - (CHIN_Y + 1.0))))
+    fp["2.1"] = gv(r_chin, c0)
+    fp["2.2"] = gv(r_mouth, c0)
+    fp["2.3"] = lv(r_mouth, c0)
+    fp["2.4"] = gv(r_mouth, mouth_lc)
+    fp["2.5"] = gv(r_mouth, mouth_rc)
+    xm_l, xm_r = X[r_mouth, mouth_lc] / 2.0, X[r_mouth, mouth_rc] / 2.0
+    c26 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_l))
+    c27 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_r))
+    fp["2.6"], fp["2.7"] = gv(r_mouth, c26), gv(r_mouth, c27)
+    fp["2.8"], fp["2.9"] = lv(r_mouth, c26), lv(r_mouth, c27)
+    fp["2.10"] = near(0.0, -101.0)
+    fp["2.11"], fp["2.12"] = near(15.0, -113.0), near(-15.0, -113.0)
+    fp["2.13"] = near3((52.0, -94.0, -12.0), skin_ids)
+    fp["2.14"] = near3((-52.0, -94.0, -12.0), skin_ids)
+    for tag, upper, lower_, pupil, outer, inner_, lo_out, up_out in (
+            ("l", "3.1", "3.3", "3.5", "3.7", "3.11", "3.9", "3.13"),
+            ("r", "3.2", "3.4", "3.6", "3.12", "3.8", "3.10", "3.14")):
+        inner, lc, rc, c_mid = eyes[tag]
+        fp[upper] = gv(r_eye, c_mid)
+        fp[lower_] = lv(r_eye, c_mid)
+        fp[pupil] = eye_info[tag]["pupil"]
+        # "left corner" is the +x corner: the outer one of the left eye, the inner of the right
+        fp[outer if tag == "l" else inner_] = gv(r_eye, lc)
+        fp[inner_ if tag == "l" else outer] = gv(r_eye, rc)
+        xc = V[fp[upper], 0]
+        fp[lo_out] = near(xc, -IRIS_R - 4.5)
+        fp[up_out] = near(xc, IRIS_R + 4.0)
+    for name, x, y in (("4.1", 17.0, 14.5), ("4.2", -17.0, 14.5), ("4.3", 31.0, 21.0), ("4.4", -31.0, 21.0),
+                       ("4.5", 47.0, 15.5), ("4.6", -47.0, 15.5), ("5.1", 40.0, -46.0), ("5.2", -40.0, -46.0),
+                       ("5.3", 44.0, -20.0), ("5.4", -44.0, -20.0), ("9.1", 15.5, -45.0), ("9.2", -15.5, -45.0),
+                       ("9.4", -8.5, -49.5), ("9.5", 8.5, -49.5), ("9.6", -7.0, -2.0), ("9.7", 7.0, -2.0),
+                       ("9.12", 0.0, -24.0), ("9.13", 8.0, -26.0), ("9.14", -8.0, -26.0), ("9.15", 0.0, NOSE_Y),
+                       ("11.1", 0.0, 62.0), ("11.2", -38.0, 54.0), ("11.3", 38.0, 54.0)):
+        fp[name] = near(x, y)
+    # nose tip: the most forward vertex of the front column
+    colv = np.array([gv(r, c0) for r in range(nr)])
+    fp["9.3"] = int(colv[np.argmax(V[colv, 2])])
+    # outer lip contour: border curves at the chosen columns, corners one column outside the slit
+    def border_vertex(c, y_target):
+        ids = np.array([gv(r, c) for r in range(nr)])
+        return int(ids[np.argmin(np.abs(V[ids, 1] - y_target))])
+
+    def top_b(x):
+        t = min(abs(x) / (MOUTH_HALF + 2.5), 1)
+        bow = 1.2 * np.exp(-((abs(x) - 6) / 3) ** 2) - 0.8 * np.exp(-(x / 2.5) ** 2)   # Cupid's bow
+        return MOUTH_Y + (6.0 + bow) * (1 - t * t) ** 0.6
+
+    def bot_b(x):
+        t = min(abs(x) / (MOUTH_HALF + 2.5), 1)
+        return MOUTH_Y - 9.0 * (1 - t * t) ** 0.55
+
+    fp["8.1"] = border_vertex(c0, top_b(0.0))
+    fp["8.2"] = border_vertex(c0, bot_b(0.0))
+    c_ol = min((c for c in c_front if X[r_mouth, c] > X[r_mouth, mouth_lc]), key=lambda c: X[r_mouth, c])
+    c_or = max((c for c in c_front if X[r_mouth, c] < X[r_mouth, mouth_rc]), key=lambda c: X[r_mouth, c])
+    fp["8.3"], fp["8.4"] = gv(r_mouth, c_ol), gv(r_mouth, c_or)
+    for name, c in (("8.5", c26), ("8.6", c27)):
+        fp[name] = border_vertex(c, top_b(X[r_mouth, c]))
+    for name, c in (("8.7", c26), ("8.8", c27)):
+        fp[name] = border_vertex(c, bot_b(X[r_mouth, c]))
+    c89 = min(c_front, key=lambda c: abs(X[r_mouth, c] + 6.0))
+    c810 = min(c_front, key=lambda c: abs(X[r_mouth, c] - 6.0))
+    fp["8.9"] = border_vertex(c89, top_b(-6.0))
+    fp["8.10"] = border_vertex(c810, top_b(6.0))
+    # teeth (front centre station of each arch: corners 0 = outer top, 1 = outer bottom)
+    fp["9.8"] = ut_base + 4 * mid_st + 0
+    fp["9.10"] = ut_base + 4 * mid_st + 1
+    fp["9.11"] = lt_base + 4 * mid_st + 0
+    fp["9.9"] = lt_base + 4 * mid_st + 1
+    # tongue: tip (front pole), body centre (top, middle), borders (widest points)
+    tids = m.parts["tongue"]
+    fp["6.1"] = tg_base + 0
+    top_pool = tids[np.abs(V[tids, 0]) < 3]
+    fp["6.2"] = near3((0.0, V[top_pool, 1].max(), tcen[2] + 2.0), top_pool)
+    fp["6.3"] = int(tids[np.argmax(V[tids, 0])])
+    fp["6.4"] = int(tids[np.argmin(V[tids, 0])])
+    for tag, top, back, lobe, low_c, up_c in (("l", "10.1", "10.3", "10.5", "10.7", "10.9"),
+                                               ("r", "10.2", "10.4", "10.6", "10.8", "10.10")):
+        ids = m.parts[f"{tag}_ear"]
+        fp[top] = int(ids[np.argmax(V[ids, 1])])
+        fp[lobe] = int(ids[np.argmin(V[ids, 1])])
+        fp[back] = int(ids[np.argmin(V[ids, 2])])
+        ei = ear_info[tag]
+        inner_side = ids[ei["nloc"] < 0]
+        fp[low_c] = near3(ei["pos"][0] * 0 + np.array([V[fp[lobe], 0], V[fp[lobe], 1] + 8.0, V[fp[lobe], 2] + 6.0]),
+                          inner_side)
+        fp[up_c] = near3(np.array([V[fp[top], 0], V[fp[top], 1] - 10.0, V[fp[top], 2] + 8.0]), inner_side)
+    fp["11.4"] = sbase + 0            # the top pole
+    fp["11.5"] = sbase + 0            # hair is painted on: no thickness above 11.4
+    back_col = nc // 2
+    fp["11.6"] = gv(int(np.argmin(np.abs(rows - 12.0))), back_col)
+
+    # ---- rigging hints for deform.build_rig (design frame, shifted below)
+    lip_pairs = np.array([[gv(r_mouth, c), lv(r_mouth, c)] for c in mouth_in])
+    eye_pairs = {t: np.array([[gv(r_eye, c), lv(r_eye, c)] for c in eyes[t][0]]) for t in ("l", "r")}
+    # grid chains above/below each slit vertex, for spreading contact corrections
+    def chain(r0, c, up, depth):
+        out = []
+        rr = range(r0 - 1, -1, -1) if up else range(r0 + 1, nr)
+        for r in rr:
+            d = abs(rows[r] - rows[r0])
+            if d >= depth:
+                break
+            out.append((gv(r, c), (1 - d / depth) ** 2))
+        return out
+
+    contact = []
+    for pairs, r0, depth in [(lip_pairs, r_mouth, 7.0), (eye_pairs["l"], r_eye, 5.0), (eye_pairs["r"], r_eye, 5.0)]:
+        for (u, l_) in pairs:
+            c = int((u - sbase - 1) % nc)
+            up_chain = [(u, 1.0)] + chain(r0, c, True, depth)
+            lo_chain = [(l_, 1.0)] + chain(r0, c, False, depth)
+            contact.append((up_chain, lo_chain))
+    # eyelid chains: each lid margin vertex with the lid skin above (below) it, for closing
+    lid_chains = {}
+    for tag in ("l", "r"):
+        lid_chains[tag] = []
+        for (u, l_) in eye_pairs[tag]:
+            c = int((u - sbase - 1) % nc)
+            lid_chains[tag].append(([(int(u), 1.0)] + chain(r_eye, c, True, 10.0),
+                                    [(int(l_), 1.0)] + chain(r_eye, c, False, 6.0)))
+        # the socket rings turn with their margin vertex (closing) and take its contact push
+        loop_e, rids = socket_rings[tag]
+        col_pos = {c: i for i, c in enumerate(eyes[tag][0])}
+        first = {"l": 1, "r": 1 + len(eye_pairs["l"])}[tag] - 1 + len(lip_pairs)
+        for k in (1, 2, 3):
+            for j, (s_, c) in enumerate(loop_e):
+                if s_ == "c":
+                    continue
+                i = col_pos[c]
+                lid_chains[tag][i][0 if s_ == "u" else 1].append((int(rids[k][j]), 1.0))
+                contact[first + i][0 if s_ == "u" else 1].append((int(rids[k][j]), 1.0))
+    # the lip rings (inner lip surface) follow their slit vertex in contact corrections
+    for k in (1, 2):
+        ids = ring_ids[k]
+        for j, (s, c) in enumerate(loop):
+            if s == "c":
+                continue
+            i = mouth_in.index(c)
+            target = contact[i][0] if s == "u" else contact[i][1]
+            target.append((int(ids[j]), 1.0 if k == 1 else 0.8))
+
+    shift = SPINE
+    V = V - shift
+    rig = dict(
+        eye_centres={t: eye_info[t]["centre"] - shift for t in ("l", "r")},
+        contact=contact,
+        lid_chains=lid_chains,
+        jaw_one=np.concatenate([lip_pairs[:, 1], cav_lower, m.parts["lower_teeth"], m.parts["tongue"]]),
+        jaw_zero=np.concatenate([lip_pairs[:, 0], cav_upper, m.parts["upper_teeth"]]),
+        jaw_region_one=np.array([i for i in skin_ids if abs(V[i, 0]) < 34 and -118 < V[i, 1] + shift[1] < MOUTH_Y - 16
+                                 and V[i, 2] + shift[2] > 30]),
+        jaw_region_zero=np.array([i for i in skin_ids if (V[i, 1] + shift[1] > MOUTH_Y + 9 and V[i, 2] + shift[2] > 0)
+                                  or V[i, 2] + shift[2] < -30 or V[i, 1] + shift[1] < -131
+                                  or (V[i, 1] + shift[1] > -30)]),
+        anchors=np.concatenate([
+            np.array([i for i in skin_ids if V[i, 2] + shift[2] < -8 or V[i, 1] + shift[1] > 80
+                      or V[i, 1] + shift[1] < -135]),
+            ring_ids[-1], [centre],
+            np.array([i for i in m.parts["tongue"] if V[i, 2] + shift[2] < tcen[2] - 8]),
+            np.concatenate([ear_info[t]["base"] + np.where(ear_info[t]["nloc"] < -1.5)[0] for t in ("l", "r")]),
+        ]).astype(np.int64),
+        tongue_axis=np.array([0.0, tcen[1], 0.0]) - shift * np.array([0, 1, 0]),
+        rigid_parts={"l_eyeball": "l", "r_eyeball": "r"},
+        neck_plane=np.array([-122.0 - shift[1], 40.0 - shift[2], -0.427]),
+    )
+    m.parts["teeth"] = np.concatenate([m.parts["upper_teeth"], m.parts["lower_teeth"]])
+    parts = {k: np.asarray(v, np.int32) for k, v in m.parts.items()}
+    return dict(vertices=V, faces=Fc.astype(np.int32), colors=np.clip(Cc, 0, 1).astype(np.float32),
+                parts=parts, fp_vertex={k: int(v) for k, v in fp.items()},
+                fp_position={"7.1": np.zeros(3)}, rig=rig)
+
+
+# ----------------------------------------------------------------------- cached head
+#: Bumped whenever the builder changes; the shipped arrays carry it and are rebuilt if stale.
+BUILD_VERSION = 2
+DATA_PATH = __import__("pathlib").Path(__file__).parent / "data" / "generic_head.npz"
+_CACHE = {}
+
+
+def make_generic_head():
+    """Build the generic head from scratch (mesh, feature points, rig): a ``HeadModel``."""
+    from .model import HeadModel
+    b = build_generic_head()
+    pts = dict(b["fp_position"])
+    head = HeadModel(b["vertices"], b["faces"], pts, fp_vertex=b["fp_vertex"], colors=b["colors"],
+                     parts=b["parts"], hints=b["rig"], name="fapkit generic head")
+    head.rig  # build now
+    return head
+
+
+def head_to_arrays(head) -> dict:
+    """The arrays of a HeadModel (mesh, parts, feature points, rig) for ``np.savez``."""
+    out = {"build_version": np.array(BUILD_VERSION), "vertices": head.vertices, "faces": head.faces,
+           "colors": head.colors, "fp_names": np.array(list(head.feature_points)),
+           "fp_positions": np.array([head.feature_points[k] for k in head.feature_points]),
+           "fp_vertex_names": np.array(list(head.fp_vertex)),
+           "fp_vertex_ids": np.array([head.fp_vertex[k] for k in head.fp_vertex], np.int64),
+           "part_names": np.array(list(head.parts)), "name": np.array(head.name)}
+    for k, v in head.parts.items():
+        out[f"part_{k}"] = v
+    out.update(head.rig.to_arrays())
+    return out
+
+
+def head_from_arrays(arrays):
+    """Inverse of :func:`head_to_arrays`."""
+    from .deform import Rig
+    from .model import HeadModel
+    pts = {str(k): p for k, p in zip(arrays["fp_names"], arrays["fp_positions"])}
+    fpv = {str(k): int(i) for k, i in zip(arrays["fp_vertex_names"], arrays["fp_vertex_ids"])}
+    parts = {str(k): arrays[f"part_{k}"] for k in arrays["part_names"]}
+    return HeadModel(arrays["vertices"], arrays["faces"], pts, fp_vertex=fpv, colors=arrays["colors"],
+                     parts=parts, rig=Rig.from_arrays(arrays), name=str(arrays["name"]))
+
+
+def save_generic_head(path=DATA_PATH) -> None:
+    """Write the built arrays (``fapkit/face/data/generic_head.npz``, see its README)."""
+    from ..io.registry import atomic_output
+    head = make_generic_head()
+    with atomic_output(path) as f:
+        np.savez_compressed(f, **head_to_arrays(head))
+
+
+def generic_head():
+    """fapkit's generic head (a ``HeadModel``), cached for the process.
+
+    Loaded from the shipped arrays when they match this builder's version, else built (about a
+    second). Treat it as read-only (``deform`` returns new arrays).
+    """
+    if "head" not in _CACHE:
+        head = None
+        if DATA_PATH.exists():
+            with np.load(DATA_PATH, allow_pickle=False) as z:
+                if int(z["build_version"]) == BUILD_VERSION:
+                    head = head_from_arrays(z)
+        _CACHE["head"] = head if head is not None else make_generic_head()
+    return _CACHE["head"]
