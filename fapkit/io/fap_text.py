@@ -13,7 +13,6 @@ per-token path, which is also the one that finds the exact line of an error.
 """
 from __future__ import annotations
 
-import os
 import re
 import warnings
 
@@ -22,7 +21,7 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, EncodeError, FormatWarning
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapSequence
-from .registry import Format, atomic_output, open_source, register_format
+from .registry import Format, atomic_output, open_source, register_format, source_name
 
 #: Header version fapkit writes (spec/fap-text-format.md, "Canonical form").
 CANONICAL_VERSION = "2.1"
@@ -754,15 +753,6 @@ def write_fap_text(seq: FapSequence, path_or_file) -> None:
     data = encode_fap_text(seq)
     with atomic_output(path_or_file) as f:
         f.write(data)
-
-
-def source_name(path_or_file) -> str:
-    """The name to use in messages for a path, bytes or file object."""
-    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
-        return "<bytes>"
-    if isinstance(path_or_file, (str, os.PathLike)):
-        return str(path_or_file)
-    return str(getattr(path_or_file, "name", "<stream>"))
 
 
 def sniff(head: bytes) -> bool:

@@ -26,7 +26,7 @@ from ..errors import (DecodeError, EncodeError, FapRangeError, FormatWarning, Ra
                       TruncatedStreamError)
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
 from . import _arith
-from .registry import Format, _name_of, atomic_output, open_source, register_format
+from .registry import Format, atomic_output, open_source, register_format, source_name
 
 __all__ = ["encode_fba", "decode_fba", "read_fba", "write_fba", "FbaEncoder", "FbaDecoder",
            "iter_fba_frames", "reconstruct", "stream_info", "OBJECT_START_CODE",
@@ -1256,7 +1256,7 @@ def decode_fba(data, source="<bytes>") -> FapSequence:
 def read_fba(path_or_file, source=None) -> FapSequence:
     """Read an FBA file (path or binary file object) into a FapSequence."""
     with open_source(path_or_file) as f:
-        return _decode_file(f, source or _name_of(path_or_file))[0]
+        return _decode_file(f, source or source_name(path_or_file))[0]
 
 
 def stream_info(path_or_file) -> dict:
@@ -1272,7 +1272,7 @@ def stream_info(path_or_file) -> dict:
         I-plane's as "hh:mm:ss", or None), trailing_bytes.
     """
     with open_source(path_or_file) as f:
-        seq, dec = _decode_file(f, _name_of(path_or_file))
+        seq, dec = _decode_file(f, source_name(path_or_file))
     info = dict(dec.info)
     info["fps"] = seq.fps
     info["frames"] = len(seq)

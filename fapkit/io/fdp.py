@@ -25,7 +25,7 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, FaceModelError, FormatWarning, SpecLookupError
 from ..fapu import DISTANCE_FAPUS, FapuValues
-from .registry import atomic_output, open_source
+from .registry import atomic_output, open_source, source_name
 
 #: First word of fapkit's own feature-point file, followed by the format version.
 MAGIC = "fapkit-feature-points"
@@ -185,7 +185,7 @@ def read_fdp(path_or_file) -> FeaturePointSet:
     """
     with open_source(path_or_file) as f:
         data = f.read()
-    source = _source_name(path_or_file)
+    source = source_name(path_or_file)
     if isinstance(data, str):
         data = data.encode("utf-8")
     head = data.lstrip(b"\xef\xbb\xbf \t\r\n")
@@ -197,14 +197,6 @@ def read_fdp(path_or_file) -> FeaturePointSet:
         return decode_feature_points(data, source=source)
     raise DecodeError(f"neither an Xface .fdp XML file (starts with '<') nor a fapkit feature-point "
                       f"file (first line '{MAGIC} {FORMAT_VERSION}')", source=source, line=1)
-
-
-def _source_name(path_or_file) -> str:
-    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
-        return "<bytes>"
-    if isinstance(path_or_file, (str,)) or hasattr(path_or_file, "__fspath__"):
-        return str(path_or_file)
-    return str(getattr(path_or_file, "name", "<stream>"))
 
 
 class _Node:

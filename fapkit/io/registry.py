@@ -74,7 +74,8 @@ def _load_builtin() -> None:
                 raise
 
 
-def _name_of(path_or_file) -> str:
+def source_name(path_or_file) -> str:
+    """The name to use in messages for a path, bytes or file object."""
     if isinstance(path_or_file, (bytes, bytearray, memoryview)):
         return "<bytes>"
     if isinstance(path_or_file, (str, os.PathLike)):
@@ -186,7 +187,7 @@ def read(path_or_file, format: str | None = None, **kw):
     """Read a FAP stream from a path or file object; the format is detected by content, then
     by extension, unless ``format`` names it. Returns a FapSequence."""
     with open_source(path_or_file) as f0:
-        name = _name_of(path_or_file)
+        name = source_name(path_or_file)
         if format:
             fmt = get_format(format)
             f = f0
@@ -199,6 +200,6 @@ def read(path_or_file, format: str | None = None, **kw):
 def write(seq, path_or_file, format: str | None = None, **kw) -> None:
     """Write a FapSequence to a path (atomically) or a file object. The format comes from
     ``format`` or the path's extension (``.fap`` text, ``.fba`` binary)."""
-    fmt = format_for_output(_name_of(path_or_file), format)
+    fmt = format_for_output(source_name(path_or_file), format)
     with atomic_output(path_or_file) as f:
         fmt.writer(seq, f, **kw)
