@@ -17,17 +17,27 @@ Conventions
 * Faces are counter-clockwise seen from outside (the head-model contract); since eq. 6 mirrors
   the image's vertical axis, a front face is clockwise in (u, v) and its signed area
   ``(u1-u0)(v2-v0) - (u2-u0)(v1-v0)`` is negative.
-* Pixels on an edge shared by two triangles belong to exactly one of them (a fixed rule on the
-  sign of the edge's gradient), so nothing is drawn twice or left as a crack.
+* Vertex positions are snapped to 1/256 pixel and the edge functions evaluated in exact integer
+  arithmetic, so a pixel centre on an edge shared by two triangles belongs to exactly one of
+  them (a fixed rule on the sign of the edge's gradient): nothing is drawn twice or left as a
+  crack.
 """
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 #: Nearest depth (model units in front of the camera) a vertex may have; triangles with a
 #: vertex nearer than this are dropped rather than clipped (a head is never that close).
 NEAR = 1e-3
+
+#: Sub-pixel precision of the rasterizer: vertex positions are rounded to 1/256 pixel.
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+#: Triangles with a vertex farther than this many pixels off the image are dropped: beyond it
+#: the fixed-point edge functions could overflow 64 bits (only vertices almost in the camera's
+#: plane project that far).
+MAX_COORD = float(1 << 21)
 
 
 @njit(cache=True, nogil=True)
@@ -128,76 +138,95 @@ def shade_vertices(normals, colors, light, ambient, diffuse, out):
 def _edge_owns(a, b):
     # Tie-break for pixels exactly on an edge with gradient (a, b): of two triangles sharing an
     # edge the gradients are opposite, so exactly one of them owns the edge's pixels.
-    return a > 0.0 or (a == 0.0 and b > 0.0)
+    return a > 0 or (a == 0 and b > 0)
 
 
 @njit(cache=True, nogil=True)
 def _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
-                 flags, row0, row1, color_buf, zbuf):
+                 flags, row0, row1, color_buf, zbuf, image):
     cull = (flags & 1) != 0
     perspective = (flags & 2) != 0
     use_texture = (flags & 4) != 0
     per_pixel = (flags & 8) != 0
-    height = color_buf.shape[0]
-    width = color_buf.shape[1]
+    to_image = (flags & 16) != 0
+    width = zbuf.shape[1]
     th = texture.shape[0]
     tw = texture.shape[1]
     lx, ly, lz = light[0], light[1], light[2]
+    # Snap every vertex to fixed point once (SUBPIXEL_BITS fraction bits): the edge functions
+    # are then exact integers, so a pixel centre on an edge shared by two triangles is tested
+    # identically by both, and culling by the sign of the integer area is exact too.
+    nv = screen.shape[0]
+    fixed = np.empty((nv, 2), np.int64)
+    ok = np.empty(nv, np.bool_)
+    for i in range(nv):
+        x, y = screen[i, 0], screen[i, 1]
+        good = inv_depth[i] > 0.0 and abs(x) <= MAX_COORD and abs(y) <= MAX_COORD
+        ok[i] = good
+        if good:
+            fixed[i, 0] = np.int64(np.floor(x * SUBPIXEL + 0.5))
+            fixed[i, 1] = np.int64(np.floor(y * SUBPIXEL + 0.5))
+        else:
+            fixed[i, 0] = 0
+            fixed[i, 1] = 0
+    xlim = np.int64(width - 1)
     for f in range(faces.shape[0]):
         i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
-        q0, q1, q2 = inv_depth[i0], inv_depth[i1], inv_depth[i2]
-        if q0 <= 0.0 or q1 <= 0.0 or q2 <= 0.0:
+        if not (ok[i0] and ok[i1] and ok[i2]):
             continue
-        x0, y0 = screen[i0, 0], screen[i0, 1]
-        x1, y1 = screen[i1, 0], screen[i1, 1]
-        x2, y2 = screen[i2, 0], screen[i2, 1]
+        X0, Y0 = fixed[i0, 0], fixed[i0, 1]
+        X1, Y1 = fixed[i1, 0], fixed[i1, 1]
+        X2, Y2 = fixed[i2, 0], fixed[i2, 1]
         # Negative signed area in (u, v) = counter-clockwise in the world = front face.
-        area = -((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0))
-        if area == 0.0 or area != area:
-            continue
-        if area < 0.0:
-            if cull:
+        iarea = -((X1 - X0) * (Y2 - Y0) - (X2 - X0) * (Y1 - Y0))
+        if iarea <= 0:
+            if iarea == 0 or cull:
                 continue
+        # Pixel bounding box (ceil / floor by arithmetic shifts), clipped to the band.
+        xmin = max(-((-min(X0, min(X1, X2))) >> SUBPIXEL_BITS), 0)
+        xmax = min(max(X0, max(X1, X2)) >> SUBPIXEL_BITS, xlim)
+        if xmin > xmax:
+            continue
+        ymin = max(-((-min(Y0, min(Y1, Y2))) >> SUBPIXEL_BITS), row0)
+        ymax = min(max(Y0, max(Y1, Y2)) >> SUBPIXEL_BITS, row1 - 1)
+        if ymin > ymax:
+            continue
+        q0, q1, q2 = inv_depth[i0], inv_depth[i1], inv_depth[i2]
+        if iarea < 0:
             # Drawing a back face: swap two corners so that the edge functions stay positive.
             i1, i2 = i2, i1
             q1, q2 = q2, q1
-            x1, y1, x2, y2 = x2, y2, x1, y1
-            area = -area
-        fxmin = min(x0, min(x1, x2))
-        fxmax = max(x0, max(x1, x2))
-        fymin = min(y0, min(y1, y2))
-        fymax = max(y0, max(y1, y2))
-        if fxmax < 0.0 or fymax < row0 or fxmin > width - 1 or fymin > row1 - 1:
-            continue
-        xmin = max(int(np.ceil(fxmin)), 0)
-        xmax = min(int(np.floor(fxmax)), width - 1)
-        ymin = max(int(np.ceil(fymin)), row0)
-        ymax = min(int(np.floor(fymax)), row1 - 1)
-        if xmin > xmax or ymin > ymax:
-            continue
+            X1, Y1, X2, Y2 = X2, Y2, X1, Y1
+            iarea = -iarea
         # Edge function E_k(p) for the edge opposite corner k: E(p) = A (px - ax) + B (py - ay).
-        a0, b0 = y2 - y1, -(x2 - x1)
-        a1, b1 = y0 - y2, -(x0 - x2)
-        a2, b2 = y1 - y0, -(x1 - x0)
-        own0 = _edge_owns(a0, b0)
-        own1 = _edge_owns(a1, b1)
-        own2 = _edge_owns(a2, b2)
-        inv_area = 1.0 / area
+        a0, b0 = Y2 - Y1, -(X2 - X1)
+        a1, b1 = Y0 - Y2, -(X0 - X2)
+        a2, b2 = Y1 - Y0, -(X1 - X0)
+        # The edge rule on integers: an owned edge includes e == 0, i.e. e >= 0; another only
+        # e > 0, i.e. e - 1 >= 0. With c = e - k (k = 0 owned, 1 not), a pixel is inside when all
+        # three c are >= 0, i.e. when their bitwise OR has a clear sign bit: one test per pixel.
+        k0 = 0 if _edge_owns(a0, b0) else 1
+        k1 = 0 if _edge_owns(a1, b1) else 1
+        k2 = 0 if _edge_owns(a2, b2) else 1
+        sa0, sa1, sa2 = a0 * SUBPIXEL, a1 * SUBPIXEL, a2 * SUBPIXEL
+        inv_area = 1.0 / iarea
         # Per-corner attribute weights: with perspective, a_i / d_i (= a_i q_i); else a_i.
         if perspective:
             s0, s1, s2 = q0, q1, q2
         else:
             s0, s1, s2 = 1.0, 1.0, 1.0
         for py in range(ymin, ymax + 1):
-            e0 = a0 * (xmin - x1) + b0 * (py - y1)
-            e1 = a1 * (xmin - x2) + b1 * (py - y2)
-            e2 = a2 * (xmin - x0) + b2 * (py - y0)
+            PY = np.int64(py) * SUBPIXEL
+            PX = np.int64(xmin) * SUBPIXEL
+            e0 = a0 * (PX - X1) + b0 * (PY - Y1) - k0
+            e1 = a1 * (PX - X2) + b1 * (PY - Y2) - k1
+            e2 = a2 * (PX - X0) + b2 * (PY - Y0) - k2
+            entered = False
             for px in range(xmin, xmax + 1):
-                inside = ((e0 > 0.0 or (e0 == 0.0 and own0)) and (e1 > 0.0 or (e1 == 0.0 and own1))
-                          and (e2 > 0.0 or (e2 == 0.0 and own2)))
-                if inside:
-                    w0 = e0 * inv_area
-                    w1 = e1 * inv_area
+                if (e0 | e1 | e2) >= 0:
+                    entered = True
+                    w0 = (e0 + k0) * inv_area
+                    w1 = (e1 + k1) * inv_area
                     w2 = 1.0 - w0 - w1
                     q = w0 * q0 + w1 * q1 + w2 * q2
                     if q > zbuf[py, px]:
@@ -249,17 +278,25 @@ def _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light,
                                     g *= tex
                                 else:
                                     b *= tex
-                        color_buf[py, px, 0] = r
-                        color_buf[py, px, 1] = g
-                        color_buf[py, px, 2] = b
-                e0 += a0
-                e1 += a1
-                e2 += a2
+                        if to_image:
+                            image[py, px, 0] = _to_byte(r)
+                            image[py, px, 1] = _to_byte(g)
+                            image[py, px, 2] = _to_byte(b)
+                            image[py, px, 3] = 255
+                        else:
+                            color_buf[py, px, 0] = r
+                            color_buf[py, px, 1] = g
+                            color_buf[py, px, 2] = b
+                elif entered:
+                    break  # a triangle is convex: once out of its row span, the row is done
+                e0 += sa0
+                e1 += sa1
+                e2 += sa2
 
 
 @njit(cache=True, nogil=True)
 def rasterize(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
-              flags, color_buf, zbuf):
+              flags, color_buf, zbuf, image):
     """Draw triangles into a colour buffer with a z-buffer, on one thread.
 
     Parameters
@@ -274,34 +311,65 @@ def rasterize(screen, inv_depth, faces, colors, uvs, texture, normals, light, am
     light : float64 (3,), unit vector towards the light, camera coordinates
     ambient, diffuse : float, light intensities (per-pixel shading)
     flags : int, bit 0 back-face culling, bit 1 perspective-correct interpolation,
-        bit 2 texture lookup (colour times texel), bit 3 per-pixel (Phong-interpolated) lighting
-    color_buf : float32 (H, W, 3), RGB, written where a triangle is nearest
+        bit 2 texture lookup (colour times texel), bit 3 per-pixel (Phong-interpolated) lighting,
+        bit 4 write 8-bit RGBA into ``image`` instead of ``color_buf``
+    color_buf : float32 (H, W, 3), RGB, written where a triangle is nearest (flag bit 4 clear;
+        any (1, 1, 3) array otherwise)
     zbuf : float32 (H, W), 1 / depth of the nearest surface so far; 0 where nothing was drawn
+    image : uint8 (H, W, 4), RGBA written where a triangle is nearest (colour clipped to [0, 1],
+        alpha 255) when flag bit 4 is set; this skips ``resolve`` when there is no
+        supersampling (any (1, 1, 4) array otherwise)
     """
     _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
-                 flags, 0, color_buf.shape[0], color_buf, zbuf)
+                 flags, 0, zbuf.shape[0], color_buf, zbuf, image)
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def rasterize_parallel(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient,
-                       diffuse, flags, n_bands, color_buf, zbuf):
-    """``rasterize`` split into ``n_bands`` horizontal bands drawn in parallel threads.
+@njit(cache=True, nogil=True)
+def rasterize_rows(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
+                   flags, row0, row1, color_buf, zbuf, image):
+    """``rasterize`` restricted to image rows ``row0 <= v < row1`` (a horizontal band).
 
-    Each band owns its rows of the buffers, so threads never write the same pixel; a triangle
-    crossing bands is set up once per band it touches (cheap next to the pixels).
-    Arguments as ``rasterize``; ``n_bands`` >= 1.
+    Bands own disjoint rows of the buffers, so several threads can draw different bands of one
+    image at once (the function releases the GIL); a triangle crossing bands is set up once
+    per band it touches. Arguments as ``rasterize``.
     """
-    height = color_buf.shape[0]
-    for k in prange(n_bands):
-        r0 = (height * k) // n_bands
-        r1 = (height * (k + 1)) // n_bands
-        _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient,
-                     diffuse, flags, r0, r1, color_buf, zbuf)
+    _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
+                 flags, max(row0, 0), min(row1, zbuf.shape[0]), color_buf, zbuf, image)
+
+
+@njit(cache=True, nogil=True)
+def _to_byte(x):
+    # x in any range -> uint8 of clip(x, 0, 1) * 255, rounded
+    if x <= 0.0:
+        return np.uint8(0)
+    if x >= 1.0:
+        return np.uint8(255)
+    return np.uint8(x * 255.0 + 0.5)
+
+
+@njit(cache=True, nogil=True)
+def _resolve_opaque(color_buf, zbuf, background, out):
+    # The common case (no supersampling, solid background), kept branch-light.
+    br, bg, bb = _to_byte(background[0]), _to_byte(background[1]), _to_byte(background[2])
+    for j in range(out.shape[0]):
+        for i in range(out.shape[1]):
+            if zbuf[j, i] > 0.0:
+                out[j, i, 0] = _to_byte(color_buf[j, i, 0])
+                out[j, i, 1] = _to_byte(color_buf[j, i, 1])
+                out[j, i, 2] = _to_byte(color_buf[j, i, 2])
+            else:
+                out[j, i, 0] = br
+                out[j, i, 1] = bg
+                out[j, i, 2] = bb
+            out[j, i, 3] = np.uint8(255)
 
 
 @njit(cache=True, nogil=True)
 def resolve(color_buf, zbuf, factor, background, opaque, out):
     """Colour buffer -> 8-bit RGBA image, averaging ``factor`` x ``factor`` blocks.
+
+    Releases the GIL; a band of output rows ``out[j0:j1]`` resolves from
+    ``color_buf[j0 * factor:j1 * factor]`` and ``zbuf[...]`` alike.
 
     Parameters
     ----------
@@ -315,6 +383,9 @@ def resolve(color_buf, zbuf, factor, background, opaque, out):
     """
     h = out.shape[0]
     w = out.shape[1]
+    if factor == 1 and opaque:
+        _resolve_opaque(color_buf, zbuf, background, out)
+        return
     inv_n = 1.0 / (factor * factor)
     for j in range(h):
         for i in range(w):
@@ -351,3 +422,48 @@ def resolve(color_buf, zbuf, factor, background, opaque, out):
             out[j, i, 1] = np.uint8(g * 255.0 + 0.5)
             out[j, i, 2] = np.uint8(b * 255.0 + 0.5)
             out[j, i, 3] = np.uint8(a * 255.0 + 0.5)
+
+
+@njit(cache=True, nogil=True)
+def draw_discs(screen, inv_depth, radius, color, depth_tolerance, color_buf, zbuf):
+    """Filled discs (markers) at projected points, hidden where a surface lies in front.
+
+    A disc is drawn where its centre is visible: its depth is at most the surface's depth at the
+    centre pixel times ``1 + depth_tolerance`` (a point on the surface passes, one behind it not).
+
+    Parameters
+    ----------
+    screen : float64 (P, 2), pixel (u, v) of each point
+    inv_depth : float64 (P,), 1 / depth (<= 0: not drawn)
+    radius : float, pixels
+    color : float64 (3,), RGB in [0, 1] (unlit: markers are coloured paint)
+    depth_tolerance : float, relative depth slack
+    color_buf : float32 (H, W, 3), drawn into
+    zbuf : float32 (H, W), read for visibility; covered pixels keep their depth
+    """
+    h = color_buf.shape[0]
+    w = color_buf.shape[1]
+    r2 = radius * radius
+    for p in range(screen.shape[0]):
+        q = inv_depth[p]
+        if q <= 0.0:
+            continue
+        u, v = screen[p, 0], screen[p, 1]
+        iu, iv = int(np.floor(u + 0.5)), int(np.floor(v + 0.5))
+        if iu < 0 or iv < 0 or iu >= w or iv >= h:
+            continue
+        zs = zbuf[iv, iu]
+        if zs > 0.0 and 1.0 / q > (1.0 + depth_tolerance) / zs:
+            continue
+        x0 = max(int(np.ceil(u - radius)), 0)
+        x1 = min(int(np.floor(u + radius)), w - 1)
+        y0 = max(int(np.ceil(v - radius)), 0)
+        y1 = min(int(np.floor(v + radius)), h - 1)
+        for y in range(y0, y1 + 1):
+            for x in range(x0, x1 + 1):
+                if (x - u) * (x - u) + (y - v) * (y - v) <= r2:
+                    color_buf[y, x, 0] = color[0]
+                    color_buf[y, x, 1] = color[1]
+                    color_buf[y, x, 2] = color[2]
+                    if zbuf[y, x] < q:
+                        zbuf[y, x] = q

@@ -21,7 +21,7 @@ VIEWS = {"front": 0.0, "three-quarter": 30.0, "profile": 90.0}
 #: (x right, y up, z towards the viewer), so every view is lit the same way.
 DEFAULT_LIGHT = (-0.35, 0.45, 0.82)
 
-_FLAG_CULL, _FLAG_PERSPECTIVE, _FLAG_TEXTURE, _FLAG_PER_PIXEL = 1, 2, 4, 8
+_FLAG_CULL, _FLAG_PERSPECTIVE, _FLAG_TEXTURE, _FLAG_PER_PIXEL, _FLAG_TO_IMAGE = 1, 2, 4, 8, 16
 
 
 def _unit(v, what) -> np.ndarray:
@@ -61,7 +61,8 @@ class Renderer:
     margin : float
         Fraction of the half-frame the fitted mesh may fill (0.9 leaves a 10 % border).
     threads : int
-        Horizontal bands drawn in parallel (numba threads); 1 = single-threaded.
+        Horizontal bands drawn at once in that many threads (the compiled loops release the
+        GIL); 1 = single-threaded (the default: on a loaded machine more threads can be slower).
     """
 
     def __init__(self, width, height, camera=None, view="front", supersample=1,
@@ -96,6 +97,9 @@ class Renderer:
         s = self.supersample
         self._color = np.zeros((self.height * s, self.width * s, 3), np.float32)
         self._zbuf = np.zeros((self.height * s, self.width * s), np.float32)
+        self._pool = None
+        self._dummy_color = np.zeros((1, 1, 3), np.float32)
+        self._dummy_image = np.zeros((1, 1, 4), np.uint8)
         self._empty_uv = np.zeros((1, 2), np.float32)
         self._empty_tex = np.full((1, 1, 3), 255, np.uint8)
 
@@ -137,7 +141,8 @@ class Renderer:
         return (c.fx * s, c.fy * s, (c.cx + 0.5) * s - 0.5, (c.cy + 0.5) * s - 0.5)
 
     # ------------------------------------------------------------------ drawing
-    def draw(self, vertices, faces, colors=None, uv=None, texture=None, normals=None) -> np.ndarray:
+    def draw(self, vertices, faces, colors=None, uv=None, texture=None, normals=None,
+             markers=None, marker_color=(0.0, 0.8, 0.0), marker_radius=2.0) -> np.ndarray:
         """Draw one mesh; returns the image.
 
         Parameters
@@ -148,6 +153,10 @@ class Renderer:
         uv : float (V, 2) texture coordinates in [0, 1] (v up), with ``texture``; optional
         texture : uint8 (H_t, W_t, 3) RGB, multiplied with the vertex colour; optional
         normals : float (V, 3) model-space vertex normals; None computes area-weighted ones
+        markers : float (P, 3) model units, optional
+            Points drawn as flat discs where visible (e.g. the paper's coloured markers, fig. 4).
+        marker_color : (r, g, b) in [0, 1]
+        marker_radius : float, disc radius in output pixels
 
         Returns
         -------
@@ -211,19 +220,66 @@ class Renderer:
             lit = c
             flags |= _FLAG_PER_PIXEL
 
-        self._zbuf.fill(0.0)
-        if self.threads > 1:
-            raster.rasterize_parallel(screen, inv_depth, f, lit, uvs, tex, n_cam, self.light_dir,
-                                      self.ambient, self.diffuse, flags, self.threads, self._color,
-                                      self._zbuf)
-        else:
-            raster.rasterize(screen, inv_depth, f, lit, uvs, tex, n_cam, self.light_dir,
-                             self.ambient, self.diffuse, flags, self._color, self._zbuf)
-        out = np.empty((self.height, self.width, 4), np.uint8)
+        s = self.supersample
         opaque = self.background is not None
         bg = self.background if opaque else np.zeros(3)
-        raster.resolve(self._color, self._zbuf, self.supersample, bg, opaque, out)
+        out = np.empty((self.height, self.width, 4), np.uint8)
+        # Without supersampling or markers the rasterizer writes the 8-bit image directly over
+        # a background fill, skipping the float buffer and the resolve pass.
+        direct = s == 1 and markers is None
+        if direct:
+            flags |= _FLAG_TO_IMAGE
+            # One 32-bit word per pixel: a plain fill, far faster than broadcasting (4,) bytes.
+            out.view(np.uint32).fill(self._background_pixel(bg, opaque).view(np.uint32)[0])
+        self._zbuf.fill(0.0)
+        color = self._dummy_color if direct else self._color
+        image = out if direct else self._dummy_image
+        args = (screen, inv_depth, f, lit, uvs, tex, n_cam, self.light_dir, self.ambient,
+                self.diffuse, flags)
+        if self.threads > 1:
+            self._in_bands(lambda r0, r1: raster.rasterize_rows(*args, r0, r1, color, self._zbuf,
+                                                                image),
+                           self._zbuf.shape[0], s)
+        else:
+            raster.rasterize(*args, color, self._zbuf, image)
+        if direct:
+            return out
+        if markers is not None:
+            m = np.ascontiguousarray(markers, dtype=np.float64).reshape(-1, 3)
+            m_screen = np.empty((len(m), 2), np.float64)
+            m_q = np.empty(len(m), np.float64)
+            raster.project(m, R, t, fx, fy, cx, cy, m_screen, m_q)
+            raster.draw_discs(m_screen, m_q, float(marker_radius) * s,
+                              np.asarray(marker_color, np.float64).reshape(3), 5e-3, self._color,
+                              self._zbuf)
+        if self.threads > 1:
+            self._in_bands(lambda j0, j1: raster.resolve(self._color[j0 * s:j1 * s],
+                                                         self._zbuf[j0 * s:j1 * s], s, bg, opaque,
+                                                         out[j0:j1]),
+                           self.height, 1)
+        else:
+            raster.resolve(self._color, self._zbuf, s, bg, opaque, out)
         return out
+
+    @staticmethod
+    def _background_pixel(bg, opaque) -> np.ndarray:
+        """The RGBA uint8 (4,) of an empty pixel."""
+        if not opaque:
+            return np.zeros(4, np.uint8)
+        return np.append(np.floor(np.clip(bg, 0, 1) * 255 + 0.5), 255).astype(np.uint8)
+
+    def _in_bands(self, fn, rows, align):
+        """Run ``fn(row0, row1)`` on ``threads`` horizontal bands at once (the compiled functions
+        release the GIL); band edges are multiples of ``align`` rows."""
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(self.threads - 1, thread_name_prefix="fapkit-render")
+        n = self.threads
+        edges = [((rows // align) * k // n) * align for k in range(n)] + [rows]
+        futures = [self._pool.submit(fn, edges[k], edges[k + 1]) for k in range(1, n)]
+        fn(edges[0], edges[1])
+        for fut in futures:
+            fut.result()
 
     def draw_head(self, head, vertices=None) -> np.ndarray:
         """Draw a ``fapkit.face.HeadModel``; ``vertices`` (V, 3) mm replaces its neutral ones

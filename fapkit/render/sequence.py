@@ -1,0 +1,163 @@
+"""``render_sequence``: animate a head with a FAP stream and write the frames.
+
+Timing. The stream's frame ``row`` is shown from ``times[row]`` (= frame_number / fps) until the
+next row's time; output frame ``k`` shows the stream at ``t0 + k / fps_out`` where ``t0`` is the
+first frame's time, so ``--fps`` resamples by holding frames (a player's behaviour, and gaps in
+the frame numbers are held too). Values are held as a player holds them (``FapSequence.held``):
+a FAP not sent in a frame keeps its last sent value. The audio's sample at ``t0`` seconds is the
+first one written, so speech and picture stay in sync whatever frame the stream starts at.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import FapkitError
+from .renderer import Renderer
+from .writers import AudioSource, open_writer, output_kind
+
+#: Default background: a light grey-blue that sets off skin without the glare of white.
+DEFAULT_BACKGROUND = (0.80, 0.84, 0.88)
+
+
+def default_head():
+    """The head drawn when none is given: ``fapkit.face.generic_head()``."""
+    try:
+        from ..face import generic_head
+    except ImportError as exc:
+        raise FapkitError(f"the generic head is not available in this build ({exc}); pass a head") from None
+    return generic_head()
+
+
+def output_rows(seq, fps=None) -> np.ndarray:
+    """The stream row each output frame shows, int64 (n_out,).
+
+    Parameters
+    ----------
+    seq : FapSequence
+    fps : float or None, output frame rate (None: the stream's)
+
+    Output frame ``k`` is at ``t0 + k / fps`` seconds; it shows the last row whose time is at or
+    before then. There are ``round((duration - t0) * fps)`` output frames.
+    """
+    if len(seq) == 0:
+        raise FapkitError("the stream has no frames to render")
+    fps_out = float(seq.fps if fps is None else fps)
+    if not fps_out > 0:
+        raise FapkitError(f"--fps must be positive, got {fps}")
+    times = seq.times
+    t0 = float(times[0])
+    n_out = max(1, int(round((seq.duration - t0) * fps_out)))
+    t = t0 + np.arange(n_out) / fps_out
+    # A small slack so that an output time equal to a frame time (up to rounding) shows it.
+    rows = np.searchsorted(times, t + 1e-9 / fps_out, side="right") - 1
+    return np.clip(rows, 0, len(seq) - 1)
+
+
+def _held_fields(seq, column, fields):
+    """For each row, the fields of the last row that sent FAP 1 or 2 (None before the first)."""
+    sent = np.where(seq.mask[:, column], np.arange(len(seq)), -1)
+    np.maximum.accumulate(sent, out=sent)
+    return [None if s < 0 else fields[s] for s in sent]
+
+
+def _marker_points(head, extra_points):
+    """(tri_ids (m,), bary (m, 3)) or a dict with those keys and optional color/radius."""
+    if extra_points is None:
+        return None
+    if isinstance(extra_points, dict):
+        tri, bary = extra_points["tri_ids"], extra_points["bary"]
+        opts = {k: extra_points[k] for k in ("color", "radius") if k in extra_points}
+    else:
+        tri, bary = extra_points
+        opts = {}
+    tri = np.asarray(tri, dtype=np.int64).reshape(-1)
+    bary = np.asarray(bary, dtype=np.float64).reshape(-1, 3)
+    if len(tri) != len(bary):
+        raise FapkitError(f"extra_points: {len(tri)} triangle ids but {len(bary)} barycentric rows")
+    return tri, bary, opts
+
+
+def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps=None, audio=None,
+                    progress=True, extra_points=None, supersample=2, background=DEFAULT_BACKGROUND,
+                    shading="phong", renderer=None, sample_rate=None):
+    """Render a FAP stream on a head to an MP4, a GIF or a folder of PNGs.
+
+    Parameters
+    ----------
+    seq : FapSequence
+    out_path : path; ``.mp4`` (H.264 + AAC, needs the ``video`` extra), ``.gif``, or a folder
+        (ending in ``/``, or without an extension) for ``frame_000000.png``, ...
+    head : fapkit.face.HeadModel, optional; the generic head when None
+    size : (width, height), pixels
+    view : "front", "three-quarter" or "profile"
+    fps : float, optional; output frame rate (frames are held), default the stream's
+    audio : path (WAV/FLAC), float array (n,) / (n, channels) in [-1, 1] with ``sample_rate``,
+        a tuple (array, sample_rate), an ``AudioSource``, or None. Muxed into an MP4 (AAC); the
+        audio's time 0 is the stream's frame 0, so a stream whose first frame is later skips
+        the audio before it. Audio running past the last frame is cut (AudioWarning).
+    progress : bool, show a tqdm progress bar (stderr)
+    extra_points : (tri_ids int (m,), bary float (m, 3)), or a dict with keys ``tri_ids``,
+        ``bary`` and optional ``color`` (r, g, b) and ``radius`` (pixels); surface points
+        (eq. 4) that follow the deformation and are drawn as markers
+    supersample : int, anti-aliasing factor
+    background : (r, g, b) in [0, 1], or None for transparent (PNG only keeps alpha)
+    shading : "phong" (per-pixel light, smooth on a coarse mesh; the default for files) or
+        "gouraud" (per-vertex light, faster)
+    renderer : Renderer, optional; overrides size, view, supersample, background and shading
+    sample_rate : int, Hz, with ``audio`` given as an array
+
+    Returns
+    -------
+    the output path
+    """
+    from tqdm import tqdm
+
+    if head is None:
+        head = default_head()
+    rows = output_rows(seq, fps)
+    fps_out = float(seq.fps if fps is None else fps)
+    kind = output_kind(out_path)
+    if renderer is None:
+        width, height = (int(s) for s in size)
+        renderer = Renderer(width, height, view=view, supersample=supersample,
+                            background=background, shading=shading)
+    if renderer.camera is None:
+        renderer.fit(head.vertices)
+    markers = _marker_points(head, extra_points)
+
+    t0 = float(seq.times[0])
+    source = None
+    if audio is not None:
+        if kind != "mp4":
+            source = audio  # open_writer warns that it is not used
+        elif isinstance(audio, AudioSource):
+            source = audio
+        elif isinstance(audio, tuple) and len(audio) == 2 and sample_rate is None:
+            source = AudioSource(audio[0], audio[1], start_s=t0)
+        else:
+            source = AudioSource(audio, sample_rate, start_s=t0)
+
+    held = seq.held().astype(np.float64)
+    visemes = _held_fields(seq, 0, seq.viseme)
+    expressions = _held_fields(seq, 1, seq.expression)
+    writer = open_writer(out_path, renderer.width, renderer.height, fps_out, audio=source,
+                         background=background if background is not None else (1.0, 1.0, 1.0))
+    with writer, tqdm(total=len(rows), disable=not progress, unit="frame", desc="render") as bar:
+        last_row, image = -1, None
+        for row in rows:
+            if row != last_row:  # held frames are drawn once
+                vertices = head.deform(held[row], viseme=visemes[row], expression=expressions[row])
+                kw = {}
+                if markers is not None:
+                    tri, bary, opts = markers
+                    kw["markers"] = head.point_positions(tri, bary, vertices)
+                    if "color" in opts:
+                        kw["marker_color"] = opts["color"]
+                    if "radius" in opts:
+                        kw["marker_radius"] = opts["radius"]
+                image = renderer.draw(vertices, head.faces, getattr(head, "colors", None),
+                                      getattr(head, "uv", None), getattr(head, "texture", None), **kw)
+                last_row = row
+            writer.write(image)
+            bar.update(1)
+    return out_path
