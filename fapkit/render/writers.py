@@ -68,22 +68,11 @@ def encode_png(image, compress_level: int = 6) -> bytes:
             + _png_chunk(b"IEND", b""))
 
 
-def _set_normal_mode(path) -> None:
-    # atomic_output's temporary file is created 0600 (tempfile.mkstemp); give the finished file
-    # the mode a plain open() would have (0666 minus the umask), as users expect of images.
-    if isinstance(path, (str, os.PathLike)):
-        umask = os.umask(0)
-        os.umask(umask)
-        with contextlib.suppress(OSError):
-            os.chmod(path, 0o666 & ~umask)
-
-
 def write_png(image, path_or_file) -> None:
     """Write an image as PNG to a path (atomically) or a binary file object (see ``encode_png``)."""
     data = encode_png(image)
     with atomic_output(path_or_file) as f:
         f.write(data)
-    _set_normal_mode(path_or_file)
 
 
 def _check_frame(image, size) -> np.ndarray:
@@ -168,7 +157,6 @@ class _AtomicFile:
 
     def commit(self):
         self._ctx.__exit__(None, None, None)
-        _set_normal_mode(self._path)
 
     def discard(self):
         with contextlib.suppress(Exception):
