@@ -12,7 +12,10 @@ def register(sub) -> None:
                     "estimate the head pose and the mouth FAPs with the linear iterative estimator of "
                     "Eisert, Chaudhuri & Girod (section 3). Writes the FAPs (the chosen FAPs plus head "
                     "pitch/yaw/roll 48-50 in AU) and a side CSV with the head translation (mm), the "
-                    "iterations, the residuals and the lost markers of each frame.")
+                    "iterations, the residuals and the lost markers of each frame. With a calibration "
+                    "file that holds the head-at-rest pose (R, t), rotation and translation are relative "
+                    "to it; with intrinsics only, to the head facing the camera at the distance found in "
+                    "the first frame.")
     p.add_argument("input", metavar="IN", help="video file or folder of PNG frames")
     p.add_argument("-o", "--output", required=True, metavar="OUT.fap", help="FAP file to write (.fap or .fba)")
     p.add_argument("--camera", metavar="fx,fy,cx,cy|FILE.json",
