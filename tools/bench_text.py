@@ -32,19 +32,20 @@ from fapkit.stream import FapSequence  # noqa: E402
 TARGET_FPS = 20000
 
 
-def make_stream(n: int, seed: int = 0, irregular: bool = False) -> FapSequence:
+def make_stream(n: int, seed: int = 0, irregular: bool = False, high_level: bool = False) -> FapSequence:
     """n frames x all 66 low-level FAPs, values uniform in each FAP's default I-range (FAPU).
 
     ``irregular``: every frame gets its own random mask (each of the 68 FAPs, FAP 1 and 2
     included, sent with probability 0.7), which defeats the one-mask fast path.
+    ``high_level``: one mask with all 68 FAPs, FAP 1 (4 numbers) and FAP 2 (6) in every frame.
     """
     rng = np.random.default_rng(seed)
     lo = np.array([f.i_range_fapu[0] if not f.is_high_level else 0 for f in spec.faps()])
     hi = np.array([f.i_range_fapu[1] if not f.is_high_level else 0 for f in spec.faps()])
     values = rng.integers(lo, hi + 1, size=(n, spec.NUM_FAPS))
-    if not irregular:
+    if not irregular and not high_level:
         return FapSequence.from_arrays(values, fps=25, name="bench")
-    mask = rng.random((n, spec.NUM_FAPS)) < 0.7
+    mask = rng.random((n, spec.NUM_FAPS)) < 0.7 if irregular else np.ones((n, spec.NUM_FAPS), bool)
     vis = rng.integers(0, spec.NUM_VISEMES, size=(n, 4))
     expr = rng.integers(0, spec.NUM_EXPRESSIONS, size=(n, 6))
     return FapSequence(25, np.arange(n), mask, values, vis, expr, name="bench")
@@ -122,8 +123,10 @@ def main(argv=None) -> int:
           "(shared machine: compare within a run)")
     print(f"{'stream':<22} {'op':<6} {'fapkit s':>9} {'frames/s':>10} {'baseline s':>11} "
           f"{'frames/s':>10} {'ratio':>6} {'target':>7}")
-    for label, irregular in (("all 66 FAPs, one mask", False), ("random mask per frame", True)):
-        seq = make_stream(n, irregular=irregular)
+    for label, irregular, high in (("all 66 FAPs, one mask", False, False),
+                                   ("all 68 FAPs, one mask", False, True),
+                                   ("random mask per frame", True, False)):
+        seq = make_stream(n, irregular=irregular, high_level=high)
         t_enc, data = best_of(lambda: encode_fap_text(seq), args.repeat)
         t_dec, back = best_of(lambda: decode_fap_text(data, source="bench"), args.repeat)
         b_enc, bdata = best_of(lambda: baseline_encode(seq), args.repeat)
