@@ -1,7 +1,11 @@
-"""Helpers shared by the subcommands: reading with captured warnings, JSON output."""
+"""Helpers shared by the subcommands: reading with captured warnings, JSON output, option
+types that refuse what makes no sense (a zero frame rate, an infinite bit rate) before any work,
+and checks that outputs can be written before the work that makes them."""
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import sys
 import warnings
 
@@ -14,17 +18,32 @@ def read_with_warnings(path, **kw):
 
     The warnings are collected rather than printed, so a command can show them in its report.
     """
+    seq, name, messages, _ = _read(path, False, kw)
+    return seq, name, messages
+
+
+def inspect_with_warnings(path):
+    """As ``read_with_warnings``, plus the format's description of the encoding (a dict, or
+    None for a format without one), from the same single read of the input."""
+    return _read(path, True, {})
+
+
+def _read(path, inspect, kw):
     with fio.registry.open_source(path) as f0:
         head, f = fio.registry.peek(f0)
         fmt = fio.detect_format(head, str(path))
+        facts = None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", FapkitWarning)
-            seq = fmt.reader(f, source=str(path), **kw)
+            if inspect and fmt.inspect is not None:
+                seq, facts = fmt.inspect(f, source=str(path))
+            else:
+                seq = fmt.reader(f, source=str(path), **kw)
     messages = [str(w.message) for w in caught if issubclass(w.category, FapkitWarning)]
     for w in caught:  # anything else goes on as usual
         if not issubclass(w.category, FapkitWarning):
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return seq, fmt.name, messages
+    return seq, fmt.name, messages, facts
 
 
 def print_json(obj) -> None:
@@ -41,3 +60,46 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(type(o).__name__)
+
+
+def number(kind=float, *, low=None, high=None, low_open=False):
+    """An argparse ``type``: ``kind`` (int or float) within ``low``..``high``, finite.
+
+    ``low_open`` makes the lower bound exclusive (``low=0, low_open=True``: positive). The
+    message says what was expected and what was given, e.g. "expected a finite number > 0,
+    got 'inf'"."""
+    low_t, high_t = (None if b is None else f"{b:g}" for b in (low, high))
+    if low is not None and high is not None:
+        rng = f"> {low_t} and <= {high_t}" if low_open else f"{low_t}..{high_t}"
+    elif low is not None:
+        rng = ("> " if low_open else ">= ") + low_t
+    else:
+        rng = "<= " + high_t
+    expected = f"{'an integer' if kind is int else 'a number'} {rng}"
+
+    def parse(text):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if kind is float and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {text!r}")
+        if (low is not None and (v < low or (low_open and v == low))) or \
+                (high is not None and v > high):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return v
+    return parse
+
+
+def positive(kind=float, high=None):
+    """An argparse ``type`` for a positive, finite int or float (optionally at most ``high``)."""
+    return number(kind, low=0, low_open=True, high=high)
+
+
+def check_outputs(*paths) -> None:
+    """Fail now, naming the file, if an output cannot be written (its folder is missing, it is
+    a folder): commands call this before long work, not after it. ``None`` entries are skipped."""
+    from ..io.registry import check_output
+    for p in paths:
+        if p is not None:
+            check_output(p)

@@ -5,6 +5,8 @@ import warnings
 
 from .. import io as fio
 from ..errors import FapkitError, FapkitWarning
+from ..io.fba import MAX_FAP_QUANT
+from ._common import check_outputs, number, positive
 
 
 def register(sub) -> None:
@@ -13,22 +15,22 @@ def register(sub) -> None:
                                    "its extension names (.fap text in the canonical form, .fba MPEG-4 "
                                    "bitstream). The output is written to a temporary file and renamed "
                                    "into place.")
-    p.add_argument("input", metavar="IN")
-    p.add_argument("output", metavar="OUT")
+    p.add_argument("input", metavar="IN", help="a .fap or .fba file (the format is detected from the content)")
+    p.add_argument("output", metavar="OUT", help="the file to write: OUT.fap or OUT.fba")
     p.add_argument("--format", choices=["fap", "fba"], help="output format (default: from OUT's extension)")
     g = p.add_argument_group(".fba options")
-    g.add_argument("--fap-quant", type=int, metavar="Q",
-                   help="quantiser 0..31 (0 = lossless); default: the encoder's default")
-    g.add_argument("--i-interval", type=int, metavar="N", help="an I-plane at least every N planes")
-    g.add_argument("--bitrate", type=float, metavar="BPS",
-                   help="pick the quantiser for this target bit rate (bit/s)")
+    q = g.add_mutually_exclusive_group()
+    q.add_argument("--fap-quant", type=number(int, low=0, high=MAX_FAP_QUANT), metavar="Q",
+                   help=f"quantiser scale 0..{MAX_FAP_QUANT} (0 = lossless; default 1)")
+    q.add_argument("--bitrate", type=positive(float), metavar="BPS",
+                   help="instead of --fap-quant: the smallest quantiser whose stream stays within "
+                        "this bit rate (bit/s)")
+    g.add_argument("--i-interval", type=positive(int), metavar="N",
+                   help="an I-plane at least every N planes (default: only where needed)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    with warnings.catch_warnings():
-        warnings.simplefilter("default", FapkitWarning)
-        seq = fio.read(args.input)
     fmt = fio.registry.format_for_output(args.output, args.format)
     kw = {}
     for name in ("fap_quant", "i_interval", "bitrate"):
@@ -37,6 +39,10 @@ def run(args) -> int:
             if fmt.name != "fba":
                 raise FapkitError(f"--{name.replace('_', '-')} applies to .fba output only")
             kw[name] = value
+    check_outputs(args.output)
+    with warnings.catch_warnings():
+        warnings.simplefilter("default", FapkitWarning)
+        seq = fio.read(args.input)
     fio.write(seq, args.output, format=fmt.name, **kw)
     print(f"{args.input} -> {args.output} ({fmt.name}, {len(seq)} frames)")
     return 0

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..errors import FapkitError
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -14,15 +16,16 @@ def register(subparsers) -> None:
     e = sub.add_parser("export", help="write the generic head as .glb, .obj or .ply (+ .fpt feature points)",
                        description="Write fapkit's generic head, neutral, with per-vertex colours; its feature "
                                    "points go to a .fpt file with the same name.")
-    e.add_argument("-o", "--output", required=True, help="output file: head.glb, head.obj or head.ply")
-    e.add_argument("--face", help="export this head (mesh file; its .fpt/.fdp beside it) instead of the generic one")
+    e.add_argument("-o", "--output", required=True, metavar="OUT",
+                   help="output file: head.glb, head.obj or head.ply")
+    e.add_argument("--face", metavar="MESH", help="export this head (mesh file; its .fpt/.fdp beside it) instead of the generic one")
     e.add_argument("--no-feature-points", action="store_true", help="do not write the .fpt file")
     e.set_defaults(func=run_export)
     i = sub.add_parser("info", help="print vertex/triangle counts and FAPU of a head",
                        description="Print counts, parts, FAPU and unsupported FAPs of the generic head, or of "
                                    "FILE (a mesh with its feature-point file beside it, or a CANDIDE .wfm).")
-    i.add_argument("file", nargs="?", help="head mesh (default: the generic head)")
-    i.add_argument("--feature-points", help="feature-point file (.fpt or Xface .fdp) for FILE")
+    i.add_argument("file", nargs="?", metavar="FILE", help="head mesh (default: the generic head)")
+    i.add_argument("--feature-points", metavar="FILE", help="feature-point file (.fpt or Xface .fdp) for FILE")
     i.set_defaults(func=run_info)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
@@ -45,6 +48,8 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
+    if args.feature_points and not args.file:
+        raise FapkitError("--feature-points goes with FILE (the generic head has its own)")
     head = _head(args.file, args.feature_points)
     info = head.info()
     print(f"head: {info['name']}")

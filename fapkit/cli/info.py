@@ -1,9 +1,11 @@
 """``fapkit info FILE``: format, frame rate, frames, duration, FAPs used with min/max, warnings."""
 from __future__ import annotations
 
+import warnings
 
 from .. import spec
-from ._common import print_json, read_with_warnings
+from ..errors import FapkitWarning
+from ._common import inspect_with_warnings, print_json
 
 
 def register(sub) -> None:
@@ -11,13 +13,16 @@ def register(sub) -> None:
                        description="Show a FAP stream's format, frame rate, frame count, duration, the "
                                    "FAPs it uses with their min/max, and any warnings from reading it. "
                                    "For .fba bitstreams also bit rate, I/P plane counts and fap_quant.")
-    p.add_argument("file", help="a .fap or .fba file (the format is detected from the content)")
+    p.add_argument("file", metavar="FILE", help="a .fap or .fba file (the format is detected from the content)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
-def summarise(seq, fmt: str, warnings_: list, path=None) -> dict:
-    """The summary ``fapkit info`` prints, as a dict (JSON-ready)."""
+def summarise(seq, fmt: str, warnings_: list, path=None, bitstream=None) -> dict:
+    """The summary ``fapkit info`` prints, as a dict (JSON-ready).
+
+    ``bitstream`` is the format's description of the encoding (``fba.stream_info``); when it
+    is not given for an .fba ``path``, the file is decoded again to get it."""
     faps = []
     for k in seq.faps_used():
         f = spec.fap(k)
@@ -36,15 +41,22 @@ def summarise(seq, fmt: str, warnings_: list, path=None) -> dict:
             "frames": len(seq), "first_frame": int(fn[0]) if len(fn) else None,
             "last_frame": int(fn[-1]) if len(fn) else None, "duration_s": round(seq.duration, 6),
             "faps": faps, "warnings": warnings_}
-    if fmt == "fba" and path is not None:
+    if bitstream is not None:
+        info["bitstream"] = bitstream
+    elif fmt == "fba" and path is not None:
         from ..io import fba
-        info["bitstream"] = fba.stream_info(path)
+        # stream_info decodes the file again: its warnings are the ones reading gave, already
+        # in ``warnings_``; shown twice they would look like two problems.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FapkitWarning)
+            info["bitstream"] = fba.stream_info(path)
     return info
 
 
 def run(args) -> int:
-    seq, fmt, warns = read_with_warnings(args.file)
-    info = summarise(seq, fmt, warns, args.file)
+    # One read: the file may be a pipe (``cat x.fba | fapkit info /dev/stdin``).
+    seq, fmt, warns, facts = inspect_with_warnings(args.file)
+    info = summarise(seq, fmt, warns, args.file, bitstream=facts)
     if args.json:
         print_json(info)
         return 0
@@ -53,7 +65,9 @@ def run(args) -> int:
     if seq.name:
         print(f"  name: {seq.name}")
     bs = info.get("bitstream")
-    if bs:
+    if bs and not bs["i_planes"]:
+        print(f"  bitstream: no planes ({bs['bits']} bits: start and end codes only)")
+    elif bs:
         print(f"  bitstream: {bs['bit_rate']:.1f} bit/s ({bs['bits']} bits), {bs['i_planes']} I-planes, "
               f"{bs['p_planes']} P-planes, fap_quant {'/'.join(str(q) for q in bs['fap_quants'])}, "
               f"mask types {bs['mask_types']}, suggested_gender {bs['suggested_gender']}"

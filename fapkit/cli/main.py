@@ -3,7 +3,9 @@
 Each subcommand lives in its own module ``fapkit.cli.<name>`` exposing
 ``register(subparsers)``, which adds its parser and sets ``func=run`` where
 ``run(args) -> int`` returns the exit code. Errors reach the user as one line on stderr,
-never a traceback (set FAPKIT_DEBUG=1 to see one).
+never a traceback (set FAPKIT_DEBUG=1 to see one): ``fapkit: error: FILE[, line N]: ...`` for
+input and output (exit 2), and the same one line, naming the command's ``--help``, for options
+argparse refuses (exit 2).
 """
 from __future__ import annotations
 
@@ -20,9 +22,17 @@ SUBCOMMANDS = ("demo", "info", "validate", "convert", "plot", "speech2fap", "tra
                "face", "video2fap")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with fapkit's error line: one line on stderr, naming the command, instead of
+    the usage block (which ``--help`` shows). Subcommand parsers are of this class too."""
+
+    def error(self, message):
+        self.exit(2, f"fapkit: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="fapkit",
         description="MPEG-4 facial animation toolkit: make, check, convert and render FAP streams.",
         epilog="Run 'fapkit COMMAND --help' for the options of one command.")
@@ -40,7 +50,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _format_warning(message, category, filename, lineno, line=None):
-    return f"fapkit: warning: {message}\n"
+    # A warning from a library fapkit uses (numpy, matplotlib, PyAV) keeps its class, so it is
+    # not taken for one of fapkit's own findings.
+    if isinstance(category, type) and issubclass(category, FapkitWarning):
+        return f"fapkit: warning: {message}\n"
+    return f"fapkit: warning: {getattr(category, '__name__', 'Warning')}: {message}\n"
+
+
+def error_message(exc: BaseException) -> str:
+    """The one line a user sees for an error: for an ``OSError`` the file first, then what went
+    wrong ("x.fap: no such file or directory"), without Python's "[Errno 2]" decoration."""
+    if isinstance(exc, OSError) and exc.strerror:
+        what = exc.strerror[:1].lower() + exc.strerror[1:]
+        if exc.filename is not None and exc.filename2 is not None:
+            return f"{exc.filename} -> {exc.filename2}: {what}"
+        if exc.filename is not None:
+            return f"{exc.filename}: {what}"
+        return what
+    return str(exc)
 
 
 def main(argv=None) -> int:
@@ -56,14 +83,16 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # output piped into head(1) and friends: not an error
         # Point stdout at /dev/null so the interpreter's final flush does not fail again.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        # A command whose exit status carries a result (validate: 1 = errors found) records it
+        # before printing, so the status does not depend on how much the reader took.
+        return int(getattr(args, "exit_status", 0) or 0)
     except KeyboardInterrupt:
         print("fapkit: interrupted", file=sys.stderr)
         return 130
     except (FapkitError, OSError) as exc:
         if os.environ.get("FAPKIT_DEBUG"):
             raise
-        print(f"fapkit: error: {exc}", file=sys.stderr)
+        print(f"fapkit: error: {error_message(exc)}", file=sys.stderr)
         return 2
     except Exception as exc:  # a bug in fapkit: still one line, with a way to see more
         if os.environ.get("FAPKIT_DEBUG"):

@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 
-from ..errors import FapkitError
+from ..errors import FapkitError, FapkitWarning
+from ._common import check_outputs, positive
 
 DESCRIPTION = """\
 Animate a head with a FAP stream (.fap text or .fba binary) and write the result:
@@ -16,6 +18,17 @@ its FAPU come from its own feature points, so the same stream animates any face)
 """
 
 
+#: Largest image the rasterizer is asked to draw, per side, after supersampling. Its float32
+#: buffers grow with the pixel count (4096x4096 takes about 0.8 GB), so 8192 (8K) bounds them
+#: to a few GB; beyond that a typo such as 99999x99999 would end in a MemoryError.
+MAX_DRAWN_SIDE = 8192
+#: Highest output frame rate: frames are held, so a huge rate only multiplies identical frames.
+MAX_FPS = 1000.0
+#: Most output frames (about 4.6 days at 25 fps). Gaps in the frame numbers are held, so one
+#: mistyped frame number (10**12) would otherwise ask for terabytes of row indices.
+MAX_OUTPUT_FRAMES = 10 ** 7
+
+
 def _size(text):
     try:
         w, h = (int(v) for v in text.lower().split("x"))
@@ -23,19 +36,9 @@ def _size(text):
         raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 352x288, got {text!r}") from None
     if w < 1 or h < 1:
         raise argparse.ArgumentTypeError(f"width and height must be positive, got {text!r}")
+    if max(w, h) > MAX_DRAWN_SIDE:
+        raise argparse.ArgumentTypeError(f"at most {MAX_DRAWN_SIDE} pixels a side, got {text!r}")
     return w, h
-
-
-def _positive(kind):
-    def parse(text):
-        try:
-            v = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-        if not v > 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
-        return v
-    return parse
 
 
 def register(subparsers) -> None:
@@ -55,10 +58,11 @@ def register(subparsers) -> None:
     p.add_argument("--size", type=_size, default=(352, 288), metavar="WxH",
                    help="image size in pixels (default 352x288, CIF)")
     p.add_argument("--view", choices=tuple(VIEWS), default="front", help="camera direction (default front)")
-    p.add_argument("--fps", type=_positive(float), metavar="N",
-                   help="output frame rate (frames are held); default the stream's")
-    p.add_argument("--supersample", type=_positive(int), default=2, metavar="N",
-                   help="anti-aliasing: draw N times larger and average (default 2; 1 = off)")
+    p.add_argument("--fps", type=positive(float, high=MAX_FPS), metavar="N",
+                   help=f"output frame rate up to {MAX_FPS:g} (frames are held); default the stream's")
+    p.add_argument("--supersample", type=positive(int), default=2, metavar="N",
+                   help="anti-aliasing: draw N times larger and average (default 2; 1 = off); "
+                        f"size times N is at most {MAX_DRAWN_SIDE} a side")
     p.add_argument("--shading", choices=("phong", "gouraud"), default="phong",
                    help="light per pixel (default, smoother) or per vertex (faster)")
     p.add_argument("--transparent", action="store_true",
@@ -71,11 +75,33 @@ def run(args) -> int:
     import fapkit
     from ..render import render_sequence
     from ..render.sequence import DEFAULT_BACKGROUND
+    from ..render.writers import output_kind
 
-    seq = fapkit.read(args.input)
-    head = None
     if args.face_points and not args.face:
         raise FapkitError("--face-points goes with --face")
+    w, h = args.size
+    if max(w, h) * args.supersample > MAX_DRAWN_SIDE:
+        raise FapkitError(f"--size {w}x{h} with --supersample {args.supersample} draws "
+                          f"{w * args.supersample}x{h * args.supersample} pixels; at most "
+                          f"{MAX_DRAWN_SIDE} a side (lower --size or --supersample)")
+    kind = output_kind(args.output)
+    # Before the work: an output that cannot be written fails now, not after the last frame.
+    if kind != "png":  # a PNG folder is created as needed
+        check_outputs(args.output)
+        if args.transparent:
+            warnings.warn(FapkitWarning(f"{args.output}: --transparent applies to PNG frames; "
+                                        f"the {kind.upper()} gets a white background"), stacklevel=2)
+    seq = fapkit.read(args.input)
+    if not len(seq):
+        raise FapkitError(f"{args.input}: the stream has no frames to render")
+    fps_out = float(args.fps or seq.fps)
+    n_out = round((seq.duration - float(seq.times[0])) * fps_out)   # as render.output_rows counts
+    if n_out > MAX_OUTPUT_FRAMES:
+        fn = seq.frame_numbers
+        raise FapkitError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "
+                          f"output frames at {fps_out:g} fps ({n_out / fps_out / 3600:.4g} hours); at "
+                          f"most {MAX_OUTPUT_FRAMES} (are the frame numbers right?)")
+    head = None
     if args.face:
         try:
             from ..face import load_head

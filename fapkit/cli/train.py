@@ -24,6 +24,9 @@ def register(subparsers) -> None:
                    help="hidden layer sizes of the viseme classifier head (FAP 1); '' for none")
     p.add_argument("--speed-perturb", default="0.9,1.1",
                    help="speed-perturbation factors for extra training copies; '' for none")
+    p.add_argument("--targets", choices=("phones", "video"), default="phones",
+                   help="phone-derived targets (default) or the paper's route: FAPs estimated "
+                        "from a marker video of them (make_speech_corpus.py --video-targets)")
     p.add_argument("--no-augment", action="store_true",
                    help="no gain/noise or speed augmentation")
     p.set_defaults(func=run)
@@ -45,7 +48,8 @@ def run(args) -> int:
         raise FapkitError("--context FUTURE above 1 would exceed the 2-frame latency budget")
     net = train(args.corpus, past=past, future=future, hidden=hidden, epochs=args.epochs,
                 seed=args.seed, lr=args.lr, batch=args.batch, augment_data=not args.no_augment,
-                input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed)
+                input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed,
+                targets=args.targets)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "
           f"validation MSE {net.meta['val_mse_halved']:.5f} (halved units)")

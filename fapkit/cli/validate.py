@@ -16,7 +16,7 @@ def register(sub) -> None:
                                    "frame numbers and frame rate. With --face also the face's FAPUs and how "
                                    "far the stream moves each feature point. Exit 0 = no errors, 1 = errors, "
                                    "2 = unreadable.")
-    p.add_argument("file", help="a .fap or .fba file")
+    p.add_argument("file", metavar="FILE", help="a .fap or .fba file (the format is detected from the content)")
     p.add_argument("--face", metavar="FDP",
                    help="the face: an Xface .fdp file or a fapkit feature-point file")
     p.add_argument("--json", action="store_true", help="print the findings as JSON")
@@ -30,6 +30,9 @@ def run(args) -> int:
     findings += validate(seq, args.face)
     errors = sum(f.severity == ERROR for f in findings)
     n_warn = sum(f.severity == WARNING for f in findings)
+    # Known before the report is printed, so a reader that stops early (``| head``) does not
+    # change the exit status (see main's BrokenPipeError handler).
+    args.exit_status = 1 if errors else 0
     if args.json:
         print_json({"file": args.file, "format": fmt, "errors": errors, "warnings": n_warn,
                     "findings": [f.to_dict() for f in findings]})
@@ -38,6 +41,6 @@ def run(args) -> int:
             if not args.quiet or f.severity == ERROR:
                 print(f"{args.file}: {f}")
         print(f"{args.file}: {errors} error(s), {n_warn} warning(s), {len(seq)} frames checked")
-    return 1 if errors else 0
+    return args.exit_status
 
 

@@ -4,6 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import FapkitError
+from ._common import check_outputs, number, positive
+
+#: Names the debug video may have: containers that take the H.264 stream it writes.
+DEBUG_VIDEO_EXTENSIONS = (".mp4", ".m4v", ".mov")
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -25,17 +31,22 @@ def register(sub) -> None:
     p.add_argument("--markers", metavar="FILE.json", help="marker layout (default: the generic head's 22 markers)")
     p.add_argument("--faps", metavar="LIST", default="3,6,7,12,13",
                    help="FAPs to estimate besides the head pose, numbers or names (default: 3,6,7,12,13)")
-    p.add_argument("--fps", type=float, help="frame rate of the output (default: the video's)")
+    p.add_argument("--fps", type=positive(float), metavar="N",
+                   help="frame rate of the output (default: the video's)")
     p.add_argument("--side", metavar="FILE.csv", help="side file (default: OUT with .track.csv)")
     p.add_argument("--debug-video", metavar="OUT.mp4",
                    help="also write the video with detected (white) and re-projected (red) markers")
     g = p.add_argument_group("marker detection (eq. 1)")
-    g.add_argument("--t1", type=float, help="green chromaticity threshold g/(r+g+b) (default: from frame 1)")
-    g.add_argument("--t2", type=float, help="brightness threshold r+g+b, 0..765 (default: from frame 1)")
-    g.add_argument("--window", type=int, default=10, help="half size of the search window, pixels (default 10)")
-    g.add_argument("--min-pixels", type=int, default=5, help="smallest marker region, pixels (default 5)")
+    g.add_argument("--t1", type=number(float, low=0, high=1), metavar="T1",
+                   help="green chromaticity threshold g/(r+g+b), 0..1 (default: from frame 1)")
+    g.add_argument("--t2", type=number(float, low=0, high=765), metavar="T2",
+                   help="brightness threshold r+g+b, 0..765 (default: from frame 1)")
+    g.add_argument("--window", type=positive(int), default=10, metavar="PX",
+                   help="half size of the search window, pixels (default 10)")
+    g.add_argument("--min-pixels", type=positive(int), default=5, metavar="N",
+                   help="smallest marker region, pixels (default 5)")
     g = p.add_argument_group("estimator")
-    g.add_argument("--tolerance", type=float, default=1e-3,
+    g.add_argument("--tolerance", type=positive(float), default=1e-3, metavar="FRACTION",
                    help="stop when every change is below this fraction of its range (default 0.001)")
     g.add_argument("--linear", action="store_true",
                    help="use the head's linear basis at the neutral face (eq. 5) instead of sampled deformations")
@@ -55,6 +66,13 @@ def run(args) -> int:
     from ..video.tracking import estimate_video
 
     faps = parse_faps(args.faps)
+    side = args.side or str(Path(args.output).with_suffix(".track.csv"))
+    # Before the tracking, which takes a while: an output it could not write fails now.
+    fio.registry.format_for_output(args.output)
+    if args.debug_video and Path(args.debug_video).suffix.lower() not in DEBUG_VIDEO_EXTENSIONS:
+        raise FapkitError(f"{args.debug_video}: the debug video is H.264 in an MP4 container; name "
+                          f"it {' or '.join(DEBUG_VIDEO_EXTENSIONS)}")
+    check_outputs(args.output, side, args.debug_video)
     layout = None
     head = None
     if args.markers:
@@ -69,7 +87,6 @@ def run(args) -> int:
                                keep_results=False)
     seq.name = Path(args.input).stem
     fio.write(seq, args.output)
-    side = args.side or str(Path(args.output).with_suffix(".track.csv"))
     diag.write_csv(side)
     if args.debug_video:
         write_debug_video(args.input, diag, args.debug_video)

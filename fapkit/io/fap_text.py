@@ -157,6 +157,10 @@ def decode_fap_text(data, source: str = "<bytes>", *, fps: float | None = None) 
         if blanks:
             warn("blank", blanks[0] + 1, f"blank lines ({len(blanks)}) are skipped")
     if not keep:
+        if not raw:
+            raise DecodeError("the file is empty: expected a header 'version name fps nframes' and "
+                              "then a mask line and a value line per frame", source=source,
+                              line=len(lines) or None)
         raise DecodeError("no header and no frames: the file holds nothing but comments or blank "
                           "lines", source=source, line=len(lines) or None)
 

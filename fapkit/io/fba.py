@@ -42,6 +42,10 @@ OLD_START_CODES = (0x00000101, 0x00000103)
 
 #: Largest fap_quant (a 5-bit field).
 MAX_FAP_QUANT = 31
+#: Largest frame-number gap (or first frame number) the encoder writes. skip_frames codes a
+#: gap in 4-bit pieces of 15 frames, so its size grows with the gap: 2**24 frames (7.8 days at
+#: 25 fps) already take 0.56 MB; a typo'd frame number of 10**12 would take 33 GB.
+MAX_SKIP_FRAMES = 2 ** 24
 #: A bound is sent as m * RANGE_DELTA with a 5-bit m.
 _M_MAX = spec.MAX_BOUND_STEPS // spec.RANGE_DELTA
 _DELTA = spec.RANGE_DELTA
@@ -249,6 +253,16 @@ class _Fields:
 
     def flush(self, w: _arith.BitWriter) -> None:
         n, acc = self.n, self.acc
+        if n > 256:
+            # A long header (a big skip_frames run): shifting the whole int for every 32 bits
+            # would be quadratic; cut it into bytes once and write 32-bit words of them.
+            nbytes = (n + 7) // 8
+            data = (acc << (8 * nbytes - n)).to_bytes(nbytes, "big")
+            full = n // 32
+            for i in range(0, 4 * full, 4):
+                w.write(int.from_bytes(data[i:i + 4], "big"), 32)
+            n -= 32 * full
+            acc &= (1 << n) - 1
         while n > 0:
             k = min(n, 32)
             w.write((acc >> (n - k)) & ((1 << k) - 1), k)
@@ -262,10 +276,10 @@ def _skip_fields(f: _Fields, skip: int) -> None:
         f.u(0, 1)
         return
     f.u(1, 1)
-    while skip >= 15:
-        f.u(15, 4)
-        skip -= 15
-    f.u(skip, 4)
+    pieces, last = divmod(int(skip), 15)
+    if pieces:   # all the 15s at once: one run of 1 bits (a loop would be quadratic in _Fields)
+        f.u((1 << 4 * pieces) - 1, 4 * pieces)
+    f.u(last, 4)
 
 
 def _ceil_div(a, b):
@@ -374,6 +388,12 @@ class FbaEncoder:
         if self._closed:
             return
         self._flush_frames()
+        if self.stats["i_planes"] == 0 and self.fps != 25.0:
+            # The frame rate lives in I-plane headers; with no planes a decoder reads 25 fps
+            # (spec/fba-bitstream.md D2). Say so rather than lose the rate silently.
+            warnings.warn(f"the stream has no frames, so the bitstream carries no frame rate: "
+                          f"{self.fps:g} fps is lost and a decoder assumes 25", FormatWarning,
+                          stacklevel=2)
         w = self._w
         w.next_start_code_stuffing()
         w.write(END_CODE, 32)
@@ -414,6 +434,18 @@ class FbaEncoder:
                 i = bad[0] + (1 if prev is None else 0)
                 raise EncodeError(f"frame numbers must increase: frame {fn[i]} follows "
                                   f"{fn[i - 1] if i else prev}")
+            if prev is None and fn[0] > MAX_SKIP_FRAMES:
+                raise EncodeError(f"the first frame number is {fn[0]}: the bitstream sends it as a "
+                                  f"skip of {fn[0]} frames, {self._skip_size(fn[0])}; at most "
+                                  f"{MAX_SKIP_FRAMES} (renumber the frames)")
+            big = np.flatnonzero(steps - 1 > MAX_SKIP_FRAMES)
+            if len(big):
+                i = big[0] + (1 if prev is None else 0)
+                before = fn[i - 1] if i else prev
+                gap = int(fn[i]) - int(before) - 1
+                raise EncodeError(f"frame numbers jump from {before} to {fn[i]}: a gap of {gap} "
+                                  f"frames, {self._skip_size(gap)}; at most {MAX_SKIP_FRAMES} "
+                                  "(renumber the frames)")
         for fields, arr, col in ((spec.high_level_fields(1), vis, 0), (spec.high_level_fields(2), exp, 1)):
             rows = np.flatnonzero(mask[:, col])
             for f in fields:
@@ -423,6 +455,11 @@ class FbaEncoder:
                     r = rows[bad[0]]
                     raise FapRangeError(f"FAP {col + 1} field {f.name} at frame {fn[r]}: value "
                                         f"{arr[r, f.index]} outside {f.min}..{f.max}")
+
+    @staticmethod
+    def _skip_size(skip: int) -> str:
+        mb = (int(skip) // 15 + 1) * 4 / 8 / 1e6
+        return f"which skip_frames codes in 4-bit pieces of 15 frames ({mb:.3g} MB)"
 
     def _check_range(self, fn, vals):
         # Every value must be one an I-plane could carry: |q(x)| <= (31*60) // fap_quant
@@ -752,8 +789,10 @@ def _encode_with(seq, out, fap_quant, i_interval, time_code, suggested_gender, b
 
 def _pick_quant(seq, bitrate, **kw):
     """The smallest fap_quant 1..31 whose stream stays within ``bitrate`` bit/s."""
-    if not bitrate or bitrate <= 0:
-        raise EncodeError(f"bitrate must be a positive number of bit/s, got {bitrate!r}")
+    # ``not bitrate > 0`` also refuses NaN, which every comparison below would let through.
+    if isinstance(bitrate, bool) or not isinstance(bitrate, (int, float, np.integer, np.floating)) \
+            or not (bitrate > 0 and math.isfinite(bitrate)):
+        raise EncodeError(f"bitrate must be a positive, finite number of bit/s, got {bitrate!r}")
     dur = seq.duration
     if dur <= 0:
         return 1
@@ -1226,10 +1265,12 @@ class _Collector:
         self.exp.append(fr.expression)
 
     def sequence(self, fps) -> FapSequence:
+        # The bitstream has no name field: the name is empty, as for a header-less text file,
+        # rather than a made-up one that ``fapkit info`` would show as the stream's.
         if not self.fn:
-            return FapSequence.empty(fps or 25.0)
+            return FapSequence.empty(fps or 25.0, name="")
         return FapSequence(fps or 25.0, np.array(self.fn, np.int64), np.stack(self.mask),
-                           np.stack(self.values), np.stack(self.vis), np.stack(self.exp))
+                           np.stack(self.values), np.stack(self.vis), np.stack(self.exp), name="")
 
 
 def _decode_file(f, source) -> tuple:
@@ -1272,7 +1313,12 @@ def stream_info(path_or_file) -> dict:
         I-plane's as "hh:mm:ss", or None), trailing_bytes.
     """
     with open_source(path_or_file) as f:
-        seq, dec = _decode_file(f, source_name(path_or_file))
+        return _inspect(f, source_name(path_or_file))[1]
+
+
+def _inspect(f, source=None) -> tuple:
+    """``(seq, stream_info dict)`` from one decode of the open binary file ``f``."""
+    seq, dec = _decode_file(f, source or "<stream>")
     info = dict(dec.info)
     info["fps"] = seq.fps
     info["frames"] = len(seq)
@@ -1282,7 +1328,7 @@ def stream_info(path_or_file) -> dict:
     tcs = info.pop("time_codes")
     info["time_code"] = "%02d:%02d:%02d" % tcs[0] if tcs else None
     info["bit_rate"] = round(info["bit_rate"], 1)
-    return info
+    return seq, info
 
 
 # --------------------------------------------------------------------------- registry
@@ -1299,4 +1345,4 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("fba", (".fba",), _sniff, _reader, _writer,
-                       "MPEG-4 FBA bitstream (predictive FAP coding)"))
+                       "MPEG-4 FBA bitstream (predictive FAP coding)", inspect=_inspect))

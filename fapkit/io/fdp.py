@@ -25,7 +25,7 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, FaceModelError, FormatWarning, SpecLookupError
 from ..fapu import DISTANCE_FAPUS, FapuValues
-from .registry import atomic_output, open_source, source_name
+from .registry import atomic_output, open_source, register_not_a_stream, source_name
 
 #: First word of fapkit's own feature-point file, followed by the format version.
 MAGIC = "fapkit-feature-points"
@@ -489,3 +489,22 @@ def write_feature_points(fps: FeaturePointSet, path_or_file) -> None:
     data = encode_feature_points(fps)
     with atomic_output(path_or_file) as f:
         f.write(data)
+
+
+def _sniff_xface(head: bytes) -> bool:
+    return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<") and b"<xfdp" in head
+
+
+def _sniff_points(head: bytes) -> bool:
+    first = next((ln.strip() for ln in head.splitlines()
+                  if ln.strip() and not ln.lstrip().startswith(b"#")), b"")
+    return first.split()[:1] == [MAGIC.encode()]
+
+
+# Reading one of these as a FAP stream says what it is and where it belongs (registry).
+register_not_a_stream(_sniff_xface, "this is an Xface .fdp face definition (the feature points of "
+                      "a face), not a FAP stream; it is used as the face: validate --face, render "
+                      "--face-points")
+register_not_a_stream(_sniff_points, "this is a fapkit feature-point file (the feature points of a "
+                      "face), not a FAP stream; it is used as the face: validate --face, render "
+                      "--face-points")

@@ -104,13 +104,16 @@ def mix_to_mono(data, *, source="<audio>") -> np.ndarray:
     return data[:, 0]
 
 
-def check_samples(samples, *, source="<audio>") -> np.ndarray:
+def check_samples(samples, *, source="<audio>", clip_warning: bool = True) -> np.ndarray:
     """Validate a mono signal: finite, non-empty; warn when clipped or beyond full scale.
 
     Parameters
     ----------
     samples : array_like, float (n,)
         Full scale is +-1.
+    clip_warning : bool
+        Warn about clipping / samples beyond full scale here (the streaming estimator passes
+        False and warns once for the whole stream, see ``ClipCounter``).
 
     Returns
     -------
@@ -126,21 +129,48 @@ def check_samples(samples, *, source="<audio>") -> np.ndarray:
     x = x.astype(np.float32, copy=False)
     if len(x) == 0:
         raise DecodeError("audio holds no samples", source=source)
+    peak = float(np.max(np.abs(x)))
+    if np.isfinite(peak) and peak < CLIP_LEVEL:    # the common case, one pass
+        return x
     bad = ~np.isfinite(x)
     if bad.any():
         first = int(np.argmax(bad))
         raise FapkitError(f"{source}: {int(bad.sum())} samples are NaN or infinite (first at "
                           f"sample {first}); expected finite samples")
-    clipped = np.abs(x) >= CLIP_LEVEL
-    if clipped.mean() > CLIP_FRACTION:
-        warnings.warn(f"{source}: {100 * clipped.mean():.2f}% of samples are at full scale "
-                      "(clipped); the energy and LPC features will be distorted",
-                      AudioWarning, stacklevel=3)
-    peak = float(np.abs(x).max())
-    if peak > 1.0:
-        warnings.warn(f"{source}: samples reach {peak:.3g}, beyond full scale 1.0; used as they "
-                      "are", AudioWarning, stacklevel=3)
+    if clip_warning:
+        c = ClipCounter(source)
+        c.add(x, peak)
+        c.report(stacklevel=4)
     return x
+
+
+class ClipCounter:
+    """Counts clipped samples over a stream and warns once (AudioWarning) when more than
+    ``CLIP_FRACTION`` of them are at full scale, or when samples go beyond full scale."""
+
+    def __init__(self, source="<audio>"):
+        self.source, self.n, self.clipped, self.peak, self.done = source, 0, 0, 0.0, False
+
+    def add(self, x: np.ndarray, peak: float | None = None) -> None:
+        peak = float(np.max(np.abs(x))) if peak is None and len(x) else (peak or 0.0)
+        self.n += len(x)
+        if peak >= CLIP_LEVEL:
+            self.clipped += int(np.count_nonzero(np.abs(x) >= CLIP_LEVEL))
+        self.peak = max(self.peak, peak)
+
+    def report(self, stacklevel: int = 3) -> None:
+        if self.done or self.n == 0:
+            return
+        frac = self.clipped / self.n
+        if frac > CLIP_FRACTION:
+            warnings.warn(f"{self.source}: {100 * frac:.2f}% of samples are at full scale "
+                          "(clipped); the energy and LPC features will be distorted",
+                          AudioWarning, stacklevel=stacklevel)
+            self.done = True
+        if self.peak > 1.0:
+            warnings.warn(f"{self.source}: samples reach {self.peak:.3g}, beyond full scale 1.0; "
+                          "used as they are", AudioWarning, stacklevel=stacklevel)
+            self.done = True
 
 
 def check_rate(rate, *, source="<audio>") -> int:

@@ -634,3 +634,20 @@ def test_missing_frame_rate_warns_and_assumes_25():
     with pytest.warns(FormatWarning, match="first I-plane has no frame rate; assuming 25 fps"):
         seq = fba.decode_fba(data)
     assert seq == fixture_seq(False) and seq.fps == 25.0
+
+
+@pytest.mark.parametrize("gap", [14, 15, 16, 29, 30, 31, 300, 15 * 20000 + 7])
+def test_skip_frames_round_trip_around_multiples_of_15(gap):
+    # skip_frames pieces are written as one run of 1 bits (not one field per piece).
+    seq = FapSequence.from_tracks({"open_jaw": [1, 2, 3]}, fps=25)
+    seq.frame_numbers[:] = [gap, 2 * gap + 1, 3 * gap + 2]
+    back = fba.decode_fba(fba.encode_fba(seq))
+    assert back.frame_numbers.tolist() == seq.frame_numbers.tolist()
+    assert back == fba.reconstruct(seq)
+
+
+def test_empty_stream_warns_that_its_frame_rate_is_lost():
+    with pytest.warns(FormatWarning, match="30 fps is lost and a decoder assumes 25"):
+        data = fba.encode_fba(FapSequence.empty(30))
+    with pytest.warns(FormatWarning, match="no frame rate in the stream"):
+        assert fba.decode_fba(data).fps == 25

@@ -1,0 +1,14 @@
+"""Speech -> FAP producer (paper sections 4 and 5).
+
+``speech_to_fap(path_or_array)`` estimates FAPs 3, 6, 7, 12, 13 (and FAP 1 visemes) from
+speech; ``SpeechToFap`` does the same in a stream (chunks of any size, at most two frames of
+algorithmic latency). Modules: ``audio`` (loading, mono, polyphase resampling to 16 kHz),
+``features`` (blocks, energy eq. 8, LPC by Levinson-Durbin; the compiled loop is in
+``_blocks``), ``network`` (numpy inference of the 20-15-5 network and the optional viseme
+head), ``postprocess`` (pauses, eq. 9 filter, FAPU), ``visemes`` (phone/viseme tables,
+coarticulated targets, FAP 1), ``corpus`` (training/evaluation data), ``train`` (torch,
+extra ``train``). Shipped weights and their model card: ``weights/``.
+"""
+from .estimator import SpeechToFap, speech_to_fap
+
+__all__ = ["SpeechToFap", "speech_to_fap"]

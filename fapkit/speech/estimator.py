@@ -1,0 +1,265 @@
+"""The streaming speech-to-FAP estimator (paper sections 4 and 5) and its one-shot wrapper.
+
+Pipeline per block of 1/fps s: resample to 16 kHz (audio.StreamResampler) -> energy and LPC
+(features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
+FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
+be fed in chunks of any size and the frames are the same as for one call on the whole signal.
+
+Latency: frame ``i`` is emitted once the block ``i + future + 1`` is complete: ``future``
+blocks of look-ahead for the network (0 for the paper's network, 1 for the shipped context
+model) plus one for the eq. 9 filter, so at most two frames (plus the resampler's filter
+delay, about 10 periods of the slower rate, when the input is not at 16 kHz).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import spec
+from ..errors import FapkitError
+from ..stream import FapFrame, FapSequence
+from . import audio, postprocess, visemes as vis
+from .features import FeatureExtractor
+from .network import OUTPUT_FAPS, load_network
+
+
+_EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32), np.zeros((0, 4), np.int32))
+
+
+class SpeechToFap:
+    """Streaming estimator: ``feed`` audio chunks, get ``FapFrame`` objects back.
+
+    Parameters
+    ----------
+    weights : None, "paper", str/Path or Network
+        None: the shipped default ("context": the paper's network with 2 past and 1 future
+        block of context, reflection coefficients, hidden layers 64-32, viseme head);
+        "paper": the paper's 11-input 20-15-5 network; or a ``.npz`` from ``fapkit train``.
+    fps : float
+        Output frame rate (blocks per second); the network was trained at 30.
+    visemes : bool
+        Also emit FAP 1 (viseme_select1/2, blend) from the estimated mouth.
+    rate : int
+        Sample rate of the chunks passed to ``feed`` (resampled to 16 kHz).
+    pause_floor_db, pause_relative_db, pause_tau : float
+        Pause detector and decay (postprocess.py).
+
+    Examples
+    --------
+    >>> est = SpeechToFap(rate=44100)                      # doctest: +SKIP
+    >>> for chunk in chunks: frames += est.feed(chunk)     # doctest: +SKIP
+    >>> frames += est.flush()                              # doctest: +SKIP
+    """
+
+    def __init__(self, weights=None, fps=30.0, visemes: bool = True, rate: int = audio.TARGET_RATE,
+                 pause_floor_db: float = postprocess.PAUSE_FLOOR_DB,
+                 pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
+                 pause_tau: float = postprocess.PAUSE_TAU):
+        self.net = load_network(weights)
+        self.fps = float(fps)
+        self.visemes = bool(visemes)
+        self.rate = audio.check_rate(rate, source="SpeechToFap")
+        self.resampler = audio.StreamResampler(self.rate, audio.TARGET_RATE)
+        self.fx = FeatureExtractor(self.fps, audio.TARGET_RATE)
+        self.pause_floor_db, self.pause_relative_db = pause_floor_db, pause_relative_db
+        self.decay = postprocess.PauseDecay(postprocess.decay_factor(self.fps, pause_tau))
+        k = self.net.n_inputs // (1 + self.net.past + self.net.future)
+        self._z = np.zeros((0, k))          # standardised features of blocks _z0 ..
+        self._zpause = np.zeros(0, bool)
+        self._z0 = 0
+        self._n_net = 0                     # frames through the network so far
+        self._use_head = self.visemes and self.net.has_viseme_head
+        width = len(OUTPUT_FAPS) + (15 if self._use_head else 0)
+        self._p = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _p0 ..
+        self._ppause = np.zeros(0, bool)
+        self._p0 = 0
+        self._n_out = 0                     # frames emitted
+        self._first = None                  # p of frame 0 (start padding of eq. 9)
+        self._done = False
+        self._source = "SpeechToFap"
+        self._clips = audio.ClipCounter(self._source)
+        self._mask = np.zeros(spec.NUM_FAPS, bool)
+        self._cols = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
+        self._mask[self._cols] = True
+        if self.visemes:
+            self._mask[spec.fap(1).index] = True
+
+    @property
+    def latency_frames(self) -> int:
+        """Algorithmic latency in frames at 16 kHz input (network look-ahead + eq. 9)."""
+        return self.net.future + 1
+
+    @property
+    def frames_out(self) -> int:
+        return self._n_out
+
+    # ------------------------------------------------------------------ core
+    def _run(self, samples16: np.ndarray, final: bool) -> tuple:
+        """Advance the pipeline; returns (frame numbers (k,), FAPU (k, 5) int32, viseme (k, 4))."""
+        net, past, future = self.net, self.net.past, self.net.future
+        f = self.fx.feed(samples16)
+        if not final and len(f["inputs"]) == 0:
+            return _EMPTY
+        if len(f["inputs"]):
+            pause = postprocess.detect_pauses(f["energy_db"], f["peak_db"], self.pause_floor_db,
+                                              self.pause_relative_db)
+            self._z = np.concatenate([self._z, net.standardise(f[net.feature_key])])
+            self._zpause = np.concatenate([self._zpause, pause])
+        n_blocks = self.fx.blocks_done
+        upto = n_blocks if final else n_blocks - future
+        if upto > self._n_net:
+            idx = np.arange(self._n_net, upto)
+            X = np.concatenate([self._z[np.clip(idx + off, 0, n_blocks - 1) - self._z0]
+                                for off in range(-past, future + 1)], axis=1)
+            y = net.forward(X)
+            pz = self._zpause[idx - self._z0]
+            p = self.decay.apply(y, pz)
+            if self._use_head:
+                # viseme probabilities ride along with the FAPs (filtered by eq. 9 too)
+                p = np.concatenate([p, net.viseme_probabilities(X)], axis=1)
+            if self._first is None:
+                self._first = p[0].copy()
+            self._p = np.concatenate([self._p, p])
+            self._ppause = np.concatenate([self._ppause, pz])
+            self._n_net = upto
+            keep = max(0, upto - past) - self._z0
+            if keep > 0:
+                self._z, self._zpause = self._z[keep:], self._zpause[keep:]
+                self._z0 += keep
+        out_upto = self._n_net if final else self._n_net - 1
+        if out_upto <= self._n_out:
+            return (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
+                    np.zeros((0, 4), np.int32))
+        i0 = self._n_out
+        rows = self._p[i0 - self._p0:out_upto - self._p0]
+        before = self._p[i0 - 1 - self._p0] if i0 > 0 else self._first
+        after = (self._p[out_upto - self._p0] if out_upto < self._n_net else self._p[-1])
+        smooth = postprocess.lowpass(rows, before, after)
+        k = len(OUTPUT_FAPS)
+        normalised = postprocess.halved_to_normalised(smooth[:, :k])
+        values = postprocess.normalised_to_fapu(normalised)
+        pause = self._ppause[i0 - self._p0:out_upto - self._p0]
+        if not self.visemes:
+            vis_fields = np.zeros((len(values), 4), np.int32)
+        elif self._use_head:
+            vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause)
+        else:
+            vis_fields = vis.fap1_from_mouth(normalised, pause)
+        self._n_out = out_upto
+        keep = (out_upto - 1) - self._p0         # keep the last emitted row for eq. 9
+        if keep > 0:
+            self._p, self._ppause = self._p[keep:], self._ppause[keep:]
+            self._p0 += keep
+        return np.arange(i0, out_upto, dtype=np.int64), values, vis_fields
+
+    def _frames(self, numbers, values, vis_fields) -> list:
+        out = []
+        for k, n in enumerate(numbers):
+            v = np.zeros(spec.NUM_FAPS, np.int32)
+            v[self._cols] = values[k]
+            out.append(FapFrame(int(n), self._mask.copy(), v, vis_fields[k].copy()))
+        return out
+
+    def _check_chunk(self, chunk) -> np.ndarray:
+        if self._done:
+            raise FapkitError("SpeechToFap: feed() after flush(); make a new estimator")
+        x = np.asarray(chunk)
+        if x.ndim == 2:
+            x = audio.mix_to_mono(x, source="SpeechToFap.feed")
+        if x.size == 0:
+            return np.zeros(0, np.float32)
+        x = audio.check_samples(x, source=self._source, clip_warning=False)
+        self._clips.add(x)
+        if self._clips.n >= self.rate:          # judge clipping over at least a second
+            self._clips.report(stacklevel=4)
+        return x
+
+    def feed_arrays(self, chunk) -> tuple:
+        """Like ``feed`` but returns arrays: frame numbers int64 (k,), FAPU int32 (k, 5) of
+        FAPs 3, 6, 7, 12, 13, FAP 1 fields int32 (k, 4)."""
+        x = self._check_chunk(chunk)
+        return self._run(self.resampler.feed(x), final=False)
+
+    def flush_arrays(self) -> tuple:
+        """Like ``flush`` but returns arrays (see ``feed_arrays``)."""
+        if self._done:
+            raise FapkitError("SpeechToFap: flush() called twice")
+        self._done = True
+        self._clips.report(stacklevel=4)
+        return self._run(self.resampler.flush(), final=True)
+
+    def feed(self, chunk) -> list:
+        """Push audio; return the frames now final.
+
+        Parameters
+        ----------
+        chunk : array_like, float (n,) or (n, channels)
+            Samples at the constructor's ``rate``, full scale +-1 (channels are averaged).
+
+        Returns
+        -------
+        list of FapFrame
+            FAPs 3, 6, 7, 12, 13 in FAPU (plus FAP 1 when ``visemes``).
+        """
+        return self._frames(*self.feed_arrays(chunk))
+
+    def flush(self) -> list:
+        """End of input: return the remaining frames (a trailing partial block is dropped)."""
+        return self._frames(*self.flush_arrays())
+
+
+def sequence_from_arrays(numbers, values, vis_fields, fps, visemes=True, name="speech2fap") -> FapSequence:
+    """Build a FapSequence from estimator arrays (see ``SpeechToFap.feed_arrays``)."""
+    n = len(numbers)
+    full = np.zeros((n, spec.NUM_FAPS), np.int32)
+    mask = np.zeros((n, spec.NUM_FAPS), bool)
+    cols = [spec.fap(k).index for k in OUTPUT_FAPS]
+    full[:, cols] = values
+    mask[:, cols] = True
+    if visemes:
+        mask[:, spec.fap(1).index] = True
+    return FapSequence(fps, numbers, mask, full, np.asarray(vis_fields).reshape(n, 4), None, name)
+
+
+def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=30.0,
+                  visemes: bool = True, **kw) -> FapSequence:
+    """Estimate a FAP stream from speech (one shot, built on ``SpeechToFap``).
+
+    Parameters
+    ----------
+    path_or_array : str, os.PathLike, file object, or array_like float (n,) / (n, channels)
+        An audio file (anything soundfile reads) or samples (full scale +-1).
+    rate : int, optional
+        Sample rate of an array (required for arrays, ignored for files).
+    weights, fps, visemes, **kw
+        As for ``SpeechToFap``.
+
+    Returns
+    -------
+    FapSequence
+        ``n`` frames at ``fps`` (one per complete block), FAPs 3, 6, 7, 12, 13 in FAPU (and FAP 1).
+
+    Raises
+    ------
+    FapkitError
+        Bad audio (see audio.load_audio), or a signal shorter than one block.
+    """
+    if isinstance(path_or_array, np.ndarray) or isinstance(path_or_array, (list, tuple)):
+        if rate is None:
+            raise FapkitError("speech_to_fap: pass rate= (Hz) with an array of samples")
+        x = np.asarray(path_or_array)
+        source = "<array>"
+        x = audio.check_samples(audio.mix_to_mono(x), source=source)
+        est = SpeechToFap(weights, fps, visemes, rate, **kw)
+        name = "speech2fap"
+    else:
+        x, _ = audio.load_audio(path_or_array)
+        source = audio._name(path_or_array)
+        est = SpeechToFap(weights, fps, visemes, audio.TARGET_RATE, **kw)
+        name = source.rsplit("/", 1)[-1]
+    a = est.feed_arrays(x)
+    b = est.flush_arrays()
+    if len(a[0]) + len(b[0]) == 0:
+        raise FapkitError(f"{source}: audio shorter than one block of 1/{fps:g} s; nothing to "
+                          "estimate")
+    return sequence_from_arrays(np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]]),
+                                np.concatenate([a[2], b[2]]), fps, visemes, name)

@@ -1,0 +1,235 @@
+"""Training of the speech-to-FAP network with torch (extra ``train``; paper sections 4-5).
+
+Backpropagation (Adam on the mean squared error) of the 20-15-5 tanh network on targets
+normalised to [-1, 1] and halved (section 4). Seeded and single-threaded, so a run with the
+same corpus, seed and settings gives the same weights. The corpus is made by
+``tools/make_speech_corpus.py`` (see corpus.py); utterances with split ``train`` train, split
+``test`` (held-out sentences of the training voices) picks the best epoch.
+
+Augmentation (seeded): each training utterance is also used once with a random gain
+(-20..0 dB) and white noise 25-45 dB below its speech level, so the estimator tolerates
+recording level and a noise floor that synthetic speech lacks; and, with ``speed_perturb``,
+once per factor resampled so that it plays ``1 / factor`` times as long with formants and
+pitch scaled by ``factor`` (speed perturbation; the phone times are scaled with it and the
+targets recomputed). That imitates shorter and longer vocal tracts, i.e. more speakers than
+the corpus's voices.
+"""
+from __future__ import annotations
+
+import datetime
+import time
+
+import numpy as np
+
+from ..errors import MissingDependencyError
+from . import corpus
+from .estimator import SpeechToFap
+from .features import FeatureExtractor, N_FEATURES
+from .network import PAPER_HIDDEN, Network
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError:
+        raise MissingDependencyError("torch", "train", "training the speech network") from None
+    return torch
+
+
+def augment(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Random gain and white noise (module doc); float32 (n,)."""
+    gain = 10 ** (rng.uniform(-20, 0) / 20)
+    level = np.sqrt(np.mean(x.astype(np.float64) ** 2) + 1e-12)
+    snr_db = rng.uniform(25, 45)
+    noise = rng.standard_normal(len(x)) * level * 10 ** (-snr_db / 20)
+    return (gain * (x + noise)).astype(np.float32)
+
+
+def utterance_features(x: np.ndarray, fps: float = 30.0) -> dict:
+    """Block features of one utterance as the estimator computes them (fresh state)."""
+    return FeatureExtractor(fps).feed(x)
+
+
+def stack_context(z: np.ndarray, past: int, future: int) -> np.ndarray:
+    """Stack neighbouring blocks, edges repeated as in the estimator: (n, 11) -> (n, 11 * (1 + past + future))."""
+    n = len(z)
+    idx = np.arange(n)
+    return np.concatenate([z[np.clip(idx + o, 0, n - 1)] for o in range(-past, future + 1)], axis=1)
+
+
+def speed_perturbed(corpus_dir, entry, x, factor: float, fps: float = 30.0) -> tuple:
+    """(samples float32, targets dict) of an utterance played at ``factor`` (module doc)."""
+    from fractions import Fraction
+    from pathlib import Path
+
+    from scipy import signal
+
+    fr = Fraction(factor).limit_denominator(50)
+    y = signal.resample_poly(x.astype(np.float64), fr.denominator, fr.numerator).astype(np.float32)
+    stretch = fr.denominator / fr.numerator
+    phones = corpus.read_festival_segs(Path(corpus_dir) / f"{entry['id']}.segs")
+    phones = [(a * stretch, b * stretch, p) for a, b, p in phones]
+    return y, corpus.targets_for(phones, len(y), fps)
+
+
+def build_dataset(corpus_dir, entries, fps=30.0, augment_seed=None, key="inputs",
+                  speed_perturb=(), targets="phones") -> list:
+    """[(inputs (n, 11) float64, targets (n, 5) float32, silent (n,) bool, viseme (n,) int)]
+    per utterance (and per augmented copy, see the module doc)."""
+    rng = np.random.default_rng(augment_seed) if augment_seed is not None else None
+    out = []
+    for e in entries:
+        x, tg = corpus.load_utterance(corpus_dir, e, fps, targets)
+        for factor in speed_perturb:
+            y, tgy = speed_perturbed(corpus_dir, e, x, factor, fps)
+            out.append((utterance_features(y, fps)[key], tgy["fap"], tgy["silent"], tgy["viseme"]))
+        out.append((utterance_features(x, fps)[key], tg["fap"], tg["silent"], tg["viseme"]))
+        if rng is not None:
+            out.append((utterance_features(augment(x, rng), fps)[key], tg["fap"], tg["silent"],
+                        tg["viseme"]))
+    return out
+
+
+def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, epochs: int = 40,
+          seed: int = 0, lr: float = 3e-3, batch: int = 256, fps: float = 30.0,
+          augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
+          speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
+          log=print) -> Network:
+    """Train a network on a corpus directory; returns the best-validation ``Network``.
+
+    Parameters
+    ----------
+    corpus_dir : str or Path
+    past, future : int
+        Context blocks (0, 0 = the paper's 11 inputs).
+    hidden : tuple of int
+        Hidden layer sizes (paper: 20, 15).
+    input_kind : "lpc" (paper) or "reflection" (see network.Network).
+    weight_decay : float
+        Adam weight decay (L2), 0 in the paper's configuration.
+    speed_perturb : tuple of float
+        Speed-perturbation factors for extra training copies (module doc); () for none.
+    viseme_hidden : tuple of int
+        Hidden layers of the viseme classifier head (15 classes, cross-entropy on the
+        frame's viseme from the phone timings); () for none (FAP 1 then comes from the
+        nearest viseme targets, visemes.fap1_from_mouth).
+    targets : "phones" or "video"
+        "video": train on the utterances that have FAPs estimated from a marker video of
+        their targets (the paper's route; no speed perturbation, which would need phone
+        targets); validation stays on the phone-derived targets.
+    epochs, seed, lr, batch : training settings.
+    """
+    torch = _torch()
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    entries = corpus.read_index(corpus_dir)
+    tr = [e for e in entries if e["split"] == "train"]
+    if targets == "video":
+        tr = [e for e in tr if e.get("video_targets")]
+        if not tr:
+            from ..errors import FapkitError
+            raise FapkitError(f"{corpus_dir}: no utterance has video targets "
+                              "(tools/make_speech_corpus.py --video-targets N)")
+        speed_perturb = ()
+    va = [e for e in entries if e["split"] == "test"]
+    t0 = time.time()
+    key = Network([], [], np.zeros(0), np.zeros(0), input_kind=input_kind).feature_key
+    dtr = build_dataset(corpus_dir, tr, fps, seed if augment_data else None, key,
+                        tuple(speed_perturb) if augment_data else (), targets)
+    dva = build_dataset(corpus_dir, va, fps, None, key)
+    raw = np.concatenate([d[0] for d in dtr])
+    mean, std = raw.mean(axis=0), raw.std(axis=0) + 1e-9
+    def assemble(ds):
+        X = np.concatenate([stack_context((d[0] - mean) / std, past, future) for d in ds])
+        Y = np.concatenate([d[1] for d in ds]) / 2.0     # halved targets (section 4)
+        V = np.concatenate([d[3] for d in ds]).astype(np.int64)
+        return (torch.tensor(X, dtype=torch.float32), torch.tensor(Y, dtype=torch.float32),
+                torch.tensor(V))
+    Xtr, Ytr, Vtr = assemble(dtr)
+    Xva, Yva, Vva = assemble(dva)
+    log(f"data: {len(Xtr)} training frames ({len(tr)} utterances, {len(dtr)} with augmentation), "
+        f"{len(Xva)} validation frames, {time.time() - t0:.1f} s")
+    sizes = [Xtr.shape[1], *hidden, Ytr.shape[1]]
+    layers = []
+    for a, b in zip(sizes, sizes[1:]):
+        layers += [torch.nn.Linear(a, b), torch.nn.Tanh()]
+    model = torch.nn.Sequential(*layers)
+    opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
+    gen = torch.Generator().manual_seed(seed)
+    best, best_state = np.inf, None
+    for ep in range(epochs):
+        model.train()
+        perm = torch.randperm(len(Xtr), generator=gen)
+        for i in range(0, len(Xtr), batch):
+            j = perm[i:i + batch]
+            opt.zero_grad()
+            loss = torch.mean((model(Xtr[j]) - Ytr[j]) ** 2)
+            loss.backward()
+            opt.step()
+        sched.step()
+        model.eval()
+        with torch.no_grad():
+            v = float(torch.mean((model(Xva) - Yva) ** 2))
+            jaw_r = float(np.corrcoef(model(Xva)[:, 0].numpy(), Yva[:, 0].numpy())[0, 1])
+        if v < best:
+            best = v
+            best_state = {k: t.detach().clone() for k, t in model.state_dict().items()}
+        log(f"epoch {ep + 1:3d}  val mse {v:.5f}  open_jaw r {jaw_r:.3f}")
+    model.load_state_dict(best_state)
+    lin = [m for m in model if isinstance(m, torch.nn.Linear)]
+    vis_w, vis_b = [], []
+    if viseme_hidden:
+        vis_w, vis_b, acc = _train_viseme_head(torch, Xtr, Vtr, Xva, Vva, viseme_hidden,
+                                               max(1, epochs // 2), seed, lr, batch, log)
+    voices = sorted({e["voice"] for e in tr})
+    meta = {"trained": datetime.date.today().isoformat(), "seed": seed, "epochs": epochs,
+            "lr": lr, "batch": batch, "hidden": list(hidden), "context": [past, future],
+            "fps": fps, "voices": voices, "train_frames": int(len(Xtr)),
+            "val_frames": int(len(Xva)), "val_mse_halved": best, "augment": augment_data,
+            "n_features": N_FEATURES,
+            "input_kind": input_kind, "weight_decay": weight_decay,
+            "speed_perturb": list(speed_perturb) if augment_data else [],
+            "viseme_head": list(viseme_hidden), "targets": targets,
+            "viseme_val_accuracy": acc if viseme_hidden else None}
+    return Network([m.weight.detach().double().numpy().T.copy() for m in lin],
+                   [m.bias.detach().double().numpy().copy() for m in lin], mean, std,
+                   past, future, meta, input_kind, vis_w, vis_b)
+
+
+def _train_viseme_head(torch, Xtr, Vtr, Xva, Vva, hidden, epochs, seed, lr, batch, log):
+    """Train the viseme classifier on the same stacked inputs; returns weights, biases and
+    the validation accuracy of the best epoch."""
+    from .visemes import N_VISEMES
+
+    torch.manual_seed(seed + 1)
+    sizes = [Xtr.shape[1], *hidden, N_VISEMES]
+    layers = []
+    for a, b in zip(sizes, sizes[1:]):
+        layers += [torch.nn.Linear(a, b), torch.nn.Tanh()]
+    head = torch.nn.Sequential(*layers[:-1])                 # logits: no tanh at the end
+    opt = torch.optim.Adam(head.parameters(), lr=lr)
+    gen = torch.Generator().manual_seed(seed + 1)
+    loss_fn = torch.nn.CrossEntropyLoss()
+    best, best_state = -1.0, None
+    for ep in range(epochs):
+        head.train()
+        perm = torch.randperm(len(Xtr), generator=gen)
+        for i in range(0, len(Xtr), batch):
+            j = perm[i:i + batch]
+            opt.zero_grad()
+            loss = loss_fn(head(Xtr[j]), Vtr[j])
+            loss.backward()
+            opt.step()
+        head.eval()
+        with torch.no_grad():
+            acc = float((head(Xva).argmax(dim=1) == Vva).float().mean())
+        if acc > best:
+            best = acc
+            best_state = {k: t.detach().clone() for k, t in head.state_dict().items()}
+        log(f"viseme head epoch {ep + 1:3d}  val accuracy {acc:.3f}")
+    head.load_state_dict(best_state)
+    lin = [m for m in head if isinstance(m, torch.nn.Linear)]
+    return ([m.weight.detach().double().numpy().T.copy() for m in lin],
+            [m.bias.detach().double().numpy().copy() for m in lin], best)
