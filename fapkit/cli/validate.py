@@ -26,7 +26,11 @@ def register(sub) -> None:
 
 def run(args) -> int:
     seq, fmt, warns = read_with_warnings(args.file)
-    findings = [Finding(WARNING, None, None, f"reading: {w}") for w in warns]
+    # Every line of the report starts with the file name; a reading warning need not repeat it.
+    name = str(args.file)
+    findings = [Finding(WARNING, None, None,
+                        f"reading: {w[len(name) + 2:] if w.startswith((name + ', ', name + ': ')) else w}")
+                for w in warns]
     findings += validate(seq, args.face)
     errors = sum(f.severity == ERROR for f in findings)
     n_warn = sum(f.severity == WARNING for f in findings)

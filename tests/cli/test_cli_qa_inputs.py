@@ -217,3 +217,13 @@ def test_info_reads_an_fba_once(tmp_path, talk, capsys, monkeypatch):
 def test_stream_info_unchanged(talk):
     info = fba.stream_info(io.BytesIO(fba.encode_fba(fapkit.read(talk))))
     assert (info["frames"], info["i_planes"], info["p_planes"], info["fps"]) == (20, 1, 19, 25.0)
+
+
+def test_validate_reading_warning_does_not_repeat_the_file(tmp_path, capsys):
+    path = tmp_path / "short.fap"
+    path.write_text("2.1 short 25 5\n" + " ".join(["0"] * 68) + "\n0\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FormatWarning)
+        assert main(["validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert f"{path}: warning: reading: line 1: the header says 5 frames" in out
