@@ -218,14 +218,18 @@ def load_head(path, feature_points=None, name=None) -> HeadModel:
         from the other points.
     """
     path = Path(path)
+    if path.suffix.lower() != ".wfm" and path.suffix.lower() not in MESH_EXTENSIONS:
+        raise FaceModelError(f"{path}: not a mesh fapkit reads (expected one of {', '.join(MESH_EXTENSIONS)} "
+                             "or .wfm)")
+    if not path.is_file():
+        # Say it in our words before trimesh says "string is not a file".
+        raise FaceModelError(f"{path}: " + ("is a folder, not a mesh file" if path.is_dir()
+                                            else "no such mesh file"))
     if path.suffix.lower() == ".wfm":
         w = read_wfm(path)
         V, F = w["vertices"], w["faces"]
         C, uv, tex, offsets = None, None, None, {path.name: 0}
     else:
-        if path.suffix.lower() not in MESH_EXTENSIONS:
-            raise FaceModelError(f"{path}: not a mesh fapkit reads (expected one of {', '.join(MESH_EXTENSIONS)} "
-                                 "or .wfm)")
         V, F, C, uv, tex, offsets = _read_mesh(path)
     fps = _feature_points(feature_points, path)
     fp_vertex = {}

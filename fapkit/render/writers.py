@@ -135,6 +135,12 @@ class PngFolderWriter(FrameWriter):
         if self.folder.exists() and not self.folder.is_dir():
             raise FapkitError(f"{self.folder}: exists and is not a folder")
         self.folder.mkdir(parents=True, exist_ok=True)
+        # Frames of an earlier, longer render would silently remain beside the new ones; refuse
+        # rather than delete files the user may want.
+        stale = sorted(self.folder.glob(pattern.split("{")[0] + "*" + Path(pattern).suffix))
+        if stale:
+            raise FapkitError(f"{self.folder}: already holds {len(stale)} frame file(s) such as "
+                              f"{stale[0].name}; render into an empty or new folder")
         self.pattern, self.size = pattern, size
         self.n_frames = 0
         self.paths = []
@@ -245,6 +251,9 @@ class AudioSource:
         self._file = None
         if isinstance(audio, (str, os.PathLike)):
             import soundfile
+            if not Path(audio).is_file():
+                raise FapkitError(f"{audio}: " + ("is a folder, not an audio file" if Path(audio).is_dir()
+                                                  else "no such audio file"))
             try:
                 self._file = soundfile.SoundFile(str(audio))
             except Exception as exc:  # soundfile raises its own LibsndfileError/RuntimeError

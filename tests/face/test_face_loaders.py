@@ -226,3 +226,9 @@ def test_glb_scene_transforms_are_applied(tmp_path):
     head = load_head(tmp_path / "ball.glb", feature_points={**moved, **{}})
     np.testing.assert_allclose(head.vertices, np.asarray(m.vertices) + T[:3, 3], atol=1e-5)
     assert head.fp_vertex["2.2"] == idx["2.2"]
+
+
+def test_missing_mesh_file_is_named(tmp_path):
+    _, pts, _ = sphere_head()
+    with pytest.raises(FaceModelError, match="nope.obj: no such mesh file"):
+        load_head(tmp_path / "nope.obj", feature_points=pts)

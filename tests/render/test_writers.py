@@ -193,3 +193,21 @@ def test_gif_and_mp4_write_to_file_objects(tmp_path):
                 w.write(img)
     with av.open(str(tmp_path / "a.mp4")) as c:
         assert sum(1 for _ in c.decode(video=0)) == 4
+
+
+def test_png_folder_refuses_stale_frames(tmp_path):
+    from fapkit.errors import FapkitError
+    from fapkit.render.writers import PngFolderWriter
+    img = np.zeros((4, 6, 3), np.uint8)
+    with PngFolderWriter(tmp_path / "out") as w:
+        w.write(img)
+        w.write(img)
+    with pytest.raises(FapkitError, match="already holds 2 frame file"):
+        PngFolderWriter(tmp_path / "out")
+
+
+def test_missing_audio_file_is_named(tmp_path):
+    from fapkit.errors import FapkitError
+    from fapkit.render.writers import AudioSource
+    with pytest.raises(FapkitError, match="nope.wav: no such audio file"):
+        AudioSource(tmp_path / "nope.wav")
