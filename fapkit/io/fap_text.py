@@ -759,6 +759,142 @@ def write_fap_text(seq: FapSequence, path_or_file) -> None:
         f.write(data)
 
 
+class FapTextWriter:
+    """Streaming writer of the canonical text form: frames in, ``encode_fap_text`` bytes out.
+
+    The output is byte-identical to ``encode_fap_text`` of the sequence of all frames written,
+    but only a block of frames is held in memory. The header names the frame count, which is
+    known only at the end, so the value section goes to an anonymous temporary file (in the
+    output's folder for a path; kept in memory up to ``spool_bytes``) and ``close`` writes the
+    header and copies it after. A path is written atomically (``registry.atomic_output``): the
+    file appears only when ``close`` succeeds; ``abort`` (or an exception inside a ``with``
+    block) leaves no file behind.
+
+    Parameters
+    ----------
+    path_or_file : str, os.PathLike or binary file object
+        Where the stream goes (a text file object gets the UTF-8 text).
+    fps : float
+        Frame rate (> 0), written as in ``encode_fap_text``.
+    name : str
+        Header name (whitespace becomes '_' with a ``FormatWarning``, as in ``encode_fap_text``).
+    buffer_frames : int
+        Frames gathered by ``write_frame`` before they are encoded.
+    spool_bytes : int
+        Value-section bytes kept in memory before the temporary file goes to disk.
+
+    Raises
+    ------
+    EncodeError
+        A frame rate that is not a positive number (at construction); a negative frame number
+        (``write_frame`` / ``write_sequence``); a write after ``close``.
+
+    Examples
+    --------
+    >>> with FapTextWriter("out.fap", 30, "speech") as w:   # doctest: +SKIP
+    ...     for frame in frames:
+    ...         w.write_frame(frame)
+    """
+
+    def __init__(self, path_or_file, fps: float, name: str = "fapkit", *,
+                 buffer_frames: int = 4096, spool_bytes: int = 8 << 20):
+        import os
+        import tempfile
+
+        f = float(fps)
+        if not (np.isfinite(f) and f > 0):
+            raise EncodeError(f"frame rate {fps!r} is not a positive number")
+        self.fps = f
+        self.name = _header_name(name)
+        self.frames_written = 0
+        self._target = path_or_file
+        self._buffer_frames = max(1, int(buffer_frames))
+        self._pending = []
+        folder = None
+        if isinstance(path_or_file, (str, os.PathLike)):
+            from .registry import check_output
+            check_output(path_or_file)         # refuse before any frame is computed
+            folder = os.path.dirname(os.path.abspath(os.fspath(path_or_file)))
+        self._body = tempfile.SpooledTemporaryFile(max_size=int(spool_bytes), mode="w+b",
+                                                   dir=folder)
+        self._closed = False
+
+    # ---------------------------------------------------------------- frames in
+    def write_frame(self, frame) -> None:
+        """Append one frame (``stream.FapFrame``: mask bool (68,), values int (68,) FAPU,
+        viseme int (4,), expression int (6,)); frames are written in the order given."""
+        self._check_open()
+        self._pending.append(frame)
+        if len(self._pending) >= self._buffer_frames:
+            self._encode_pending()
+
+    def write_sequence(self, seq: FapSequence) -> None:
+        """Append all frames of a sequence (its rate and name are not used: the writer's are)."""
+        self._check_open()
+        self._encode_pending()
+        self._encode(seq.frame_numbers, seq.mask, seq.values, seq.viseme, seq.expression)
+
+    def _encode_pending(self) -> None:
+        if not self._pending:
+            return
+        fr, self._pending = self._pending, []
+        self._encode(np.array([f.frame_number for f in fr], np.int64),
+                     np.stack([np.asarray(f.mask, bool) for f in fr]),
+                     np.stack([np.asarray(f.values) for f in fr]),
+                     np.stack([np.asarray(f.viseme) for f in fr]),
+                     np.stack([np.asarray(f.expression) for f in fr]))
+
+    def _encode(self, fn, mask, values, viseme, expression) -> None:
+        fn = np.asarray(fn, np.int64)
+        if len(fn) and fn.min() < 0:
+            r = int(np.argmax(fn < 0))
+            raise EncodeError(f"frame {self.frames_written + r}: frame number {fn[r]} is "
+                              "negative; the text format has none")
+        for s in range(0, len(fn), _ENCODE_CHUNK):
+            e = s + _ENCODE_CHUNK
+            self._body.write(_encode_rows(fn[s:e], mask[s:e], values[s:e], viseme[s:e],
+                                          expression[s:e]))
+        self.frames_written += len(fn)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise EncodeError("FapTextWriter: write after close")
+
+    # ---------------------------------------------------------------- end
+    def close(self) -> None:
+        """Encode what is pending, then write header + value section to the target."""
+        import shutil
+
+        if self._closed:
+            return
+        try:
+            self._encode_pending()
+            header = f"{CANONICAL_VERSION} {self.name} {_format_fps(self.fps)} " \
+                     f"{self.frames_written}\n".encode("utf-8")
+            self._body.seek(0)
+            with atomic_output(self._target) as out:
+                out.write(header)
+                shutil.copyfileobj(self._body, out, 1 << 20)
+        finally:
+            self._closed = True
+            self._body.close()
+
+    def abort(self) -> None:
+        """Drop everything: nothing is written (a path is left as it was)."""
+        self._closed = True
+        self._pending = []
+        self._body.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
 def sniff(head: bytes) -> bool:
     """True when leading bytes look like a text FAP stream (content, not the extension).
 

@@ -406,7 +406,9 @@ class Mp4Writer(FrameWriter):
                 self._container.mux(packet)
             if self._astream is not None:
                 rest = self.audio.frames - self._audio_written
-                if rest > 1:
+                # Less than one video frame of audio left over is the last, partial block of a
+                # speech analysis (1/fps blocks): not worth a warning.
+                if rest >= self.audio.sample_rate / self.fps:
                     warnings.warn(f"{self.audio.name}: audio runs {rest / self.audio.sample_rate:.2f} s "
                                   "past the last video frame; cut", AudioWarning, stacklevel=2)
                 for packet in self._astream.encode(None):
