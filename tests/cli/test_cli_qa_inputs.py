@@ -3,7 +3,6 @@ import io
 import sys
 import warnings
 
-import numpy as np
 import pytest
 
 import fapkit
@@ -13,54 +12,38 @@ from fapkit.io import fba
 from fapkit.io.fdp import MAGIC
 
 
-@pytest.fixture
-def talk(tmp_path):
-    t = np.arange(20)
-    seq = fapkit.FapSequence.from_tracks({"open_jaw": 400 + 300 * np.sin(t / 4)}, fps=25, name="talk")
-    path = tmp_path / "talk.fap"
-    fapkit.write(seq, path)
-    return path
-
-
-def one_error_line(capsys):
-    err = capsys.readouterr().err
-    assert err.startswith("fapkit: error: ") and err.count("\n") == 1 and "Traceback" not in err
-    assert "[Errno" not in err
-    return err
-
-
-def test_missing_file_names_it_without_errno(tmp_path, capsys):
+def test_missing_file_names_it_without_errno(tmp_path, capsys, one_error_line):
     assert main(["info", str(tmp_path / "nope.fap")]) == 2
-    assert one_error_line(capsys) == f"fapkit: error: {tmp_path / 'nope.fap'}: no such file or directory\n"
+    assert one_error_line() == f"fapkit: error: {tmp_path / 'nope.fap'}: no such file or directory\n"
 
 
-def test_directory_instead_of_file(tmp_path, capsys):
+def test_directory_instead_of_file(tmp_path, capsys, one_error_line):
     assert main(["validate", str(tmp_path)]) == 2
-    assert f"{tmp_path}: is a directory" in one_error_line(capsys)
+    assert f"{tmp_path}: is a directory" in one_error_line()
 
 
 @pytest.mark.parametrize("name", ["empty", "empty.fap", "empty.fba"])
-def test_empty_file_says_empty(tmp_path, capsys, name):
+def test_empty_file_says_empty(tmp_path, capsys, name, one_error_line):
     (tmp_path / name).write_bytes(b"")
     assert main(["info", str(tmp_path / name)]) == 2
-    err = one_error_line(capsys)
+    err = one_error_line()
     assert name in err
     assert ("empty" in err) if name != "empty.fba" else ("stream ends inside the fba_object start code" in err)
 
 
-def test_xface_fdp_is_named_as_a_face(tmp_path, capsys):
+def test_xface_fdp_is_named_as_a_face(tmp_path, capsys, one_error_line):
     fdp = tmp_path / "alice.fdp"
     fdp.write_text('<?xml version="1.0"?>\n<xfdp>\n<head><file version="0.2"/></head>\n</xfdp>\n')
     assert main(["info", str(fdp)]) == 2
-    err = one_error_line(capsys)
+    err = one_error_line()
     assert "alice.fdp: this is an Xface .fdp face definition" in err and "validate --face" in err
 
 
-def test_feature_point_file_is_named_as_a_face(tmp_path, capsys):
+def test_feature_point_file_is_named_as_a_face(tmp_path, capsys, one_error_line):
     fpt = tmp_path / "head.fpt"
     fpt.write_text(f"{MAGIC} 1\n")
     assert main(["info", str(fpt)]) == 2
-    assert "head.fpt: this is a fapkit feature-point file" in one_error_line(capsys)
+    assert "head.fpt: this is a fapkit feature-point file" in one_error_line()
 
 
 @pytest.mark.parametrize("head, what", [
@@ -68,11 +51,11 @@ def test_feature_point_file_is_named_as_a_face(tmp_path, capsys):
     (b"\x00\x00\x00\x18ftypmp42", "an MP4/MOV video"),
     (b"\x89PNG\r\n\x1a\n\x00\x00", "a PNG image"),
 ])
-def test_media_files_are_named(tmp_path, capsys, head, what):
+def test_media_files_are_named(tmp_path, capsys, head, what, one_error_line):
     f = tmp_path / "thing"
     f.write_bytes(head + bytes(64))
     assert main(["info", str(f)]) == 2
-    assert f"thing: this is {what}, not a FAP stream" in one_error_line(capsys)
+    assert f"thing: this is {what}, not a FAP stream" in one_error_line()
 
 
 def test_detect_format_order_does_not_depend_on_imports():
@@ -82,22 +65,22 @@ def test_detect_format_order_does_not_depend_on_imports():
         fapkit.io.detect_format(b"hello", "x.txt")
 
 
-def test_truncated_fba_names_plane_and_bit(tmp_path, talk, capsys):
+def test_truncated_fba_names_plane_and_bit(tmp_path, talk, capsys, one_error_line):
     data = fba.encode_fba(fapkit.read(talk))
     cut = tmp_path / "cut.fba"
     cut.write_bytes(data[:len(data) // 2])
     assert main(["info", str(cut)]) == 2
-    err = one_error_line(capsys)
+    err = one_error_line()
     assert "cut.fba, plane" in err and ", bit " in err and "stream ends inside" in err
 
 
-def test_broken_fap_line_names_the_line(tmp_path, talk, capsys):
+def test_broken_fap_line_names_the_line(tmp_path, talk, capsys, one_error_line):
     lines = talk.read_text().splitlines()
     lines[4] = lines[4].replace(" ", "x", 1)
     bad = tmp_path / "bad.fap"
     bad.write_text("\n".join(lines) + "\n")
     assert main(["validate", str(bad)]) == 2
-    assert "bad.fap, line 5: the frame number on the value line is" in one_error_line(capsys)
+    assert "bad.fap, line 5: the frame number on the value line is" in one_error_line()
 
 
 def test_info_on_fba_shows_reading_warnings_once(tmp_path, capsys):
@@ -164,11 +147,11 @@ def _gap_file(tmp_path, last):
     return path, seq
 
 
-def test_huge_frame_gap_to_fba_is_refused_not_a_hang(tmp_path, capsys):
+def test_huge_frame_gap_to_fba_is_refused_not_a_hang(tmp_path, capsys, one_error_line):
     path, seq = _gap_file(tmp_path, 10 ** 12)
     with pytest.warns(FormatWarning, match="frame numbers jump"):
         assert main(["convert", str(path), str(tmp_path / "gap.fba")]) == 2
-    err = one_error_line(capsys)
+    err = one_error_line()
     assert "frame numbers jump from 0 to 1000000000000: a gap of 999999999999 frames" in err
     assert "at most 16777216 (renumber the frames)" in err
     assert not (tmp_path / "gap.fba").exists()
@@ -186,11 +169,11 @@ def test_fba_gap_limit_is_exact():
         fba.encode_fba(seq)
 
 
-def test_render_huge_frame_gap_is_refused(tmp_path, capsys):
+def test_render_huge_frame_gap_is_refused(tmp_path, capsys, one_error_line):
     path, _ = _gap_file(tmp_path, 10 ** 12)
     with pytest.warns(FormatWarning, match="frame numbers jump"):
         assert main(["render", str(path), "-o", str(tmp_path / "g.gif"), "--quiet"]) == 2
-    err = one_error_line(capsys)
+    err = one_error_line()
     assert "gap.fap: frames 0..1000000000000 at 25 fps make 1000000000001 output frames" in err
 
 

@@ -1,21 +1,11 @@
 """QA of options: nonsense values are refused before any work, in one line that names the
 option and the command whose --help explains it."""
-import numpy as np
 import pytest
 
 import fapkit
 from fapkit.cli.main import main
 from fapkit.errors import EncodeError
 from fapkit.io import fba
-
-
-@pytest.fixture
-def talk(tmp_path):
-    t = np.arange(20)
-    seq = fapkit.FapSequence.from_tracks({"open_jaw": 400 + 300 * np.sin(t / 4)}, fps=25, name="talk")
-    path = tmp_path / "talk.fap"
-    fapkit.write(seq, path)
-    return path
 
 
 def usage_error(argv, capsys):
