@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import AudioWarning, EncodeError, FapkitError, MissingDependencyError
+from .._optional import import_optional
 from ..io.registry import atomic_output
 
 # ---------------------------------------------------------------------------------------- PNG
@@ -308,11 +309,7 @@ class AudioSource:
 
 
 def _import_av():
-    try:
-        import av
-    except ImportError:
-        raise MissingDependencyError("av", "video", "MP4 output") from None
-    return av
+    return import_optional("av", "video", "MP4 output")
 
 
 class Mp4Writer(FrameWriter):

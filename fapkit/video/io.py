@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DecodeError, FapkitError, MissingDependencyError
+from .._optional import import_optional
+from ..errors import DecodeError, FapkitError
 from ..face.camera import Camera
 
 #: Vertical field of view assumed when no camera is given, degrees.
@@ -28,11 +29,7 @@ IMAGE_EXTENSIONS = (".png",)
 
 
 def _av():
-    try:
-        import av
-    except ImportError:
-        raise MissingDependencyError("av", "video", "reading and writing video files") from None
-    return av
+    return import_optional("av", "video", "reading and writing video files")
 
 
 def open_frames(source):

@@ -129,15 +129,8 @@ def test_mp4_odd_size_and_missing_av_are_clear_errors(tmp_path, monkeypatch):
     pytest.importorskip("av")
     with pytest.raises(EncodeError, match="even width and height"):
         Mp4Writer(tmp_path / "a.mp4", 33, 24, 25)
-    import builtins
-    real_import = builtins.__import__
-
-    def no_av(name, *args, **kw):
-        if name == "av":
-            raise ImportError("no av")
-        return real_import(name, *args, **kw)
-
-    monkeypatch.setattr(builtins, "__import__", no_av)
+    import sys
+    monkeypatch.setitem(sys.modules, "av", None)   # makes "import av" raise ImportError
     from fapkit.errors import MissingDependencyError
     with pytest.raises(MissingDependencyError, match=r"fapkit\[video\]"):
         Mp4Writer(tmp_path / "b.mp4", 32, 24, 25)
