@@ -120,10 +120,32 @@ def atheris_mode(argv) -> int:
         print("atheris is not installed: pip install atheris (or use --random N)", file=sys.stderr)
         return 2
 
+    import tempfile
+
     def one(data: bytes):
         check(data)
 
-    atheris.Setup([sys.argv[0]] + list(argv), one)
+    argv = list(argv)
+    if not any(not a.startswith("-") for a in argv):
+        # No corpus folder given: start from fapkit's own streams, so libFuzzer mutates real
+        # planes instead of guessing the start code.
+        folder = tempfile.mkdtemp(prefix="fuzz-fba-corpus-")
+        for i, data in enumerate(seed_corpus()):
+            with open(os.path.join(folder, f"seed{i}.fba"), "wb") as f:
+                f.write(data)
+        argv.append(folder)
+        print(f"corpus: {folder} ({len(seed_corpus())} seed streams)", file=sys.stderr)
+    # Coverage feedback for the Python parts of the decoder. Only fba.py's own functions and
+    # methods are instrumented: instrumenting numba-compiled functions breaks their compilation.
+    import types
+    for name, obj in list(vars(fba).items()):
+        if isinstance(obj, types.FunctionType) and obj.__module__ == fba.__name__:
+            setattr(fba, name, atheris.instrument_func(obj))
+        elif isinstance(obj, type) and obj.__module__ == fba.__name__:
+            for attr, fn in list(vars(obj).items()):
+                if isinstance(fn, types.FunctionType):
+                    setattr(obj, attr, atheris.instrument_func(fn))
+    atheris.Setup([sys.argv[0]] + argv, one)
     atheris.Fuzz()
     return 0
 
