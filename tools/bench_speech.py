@@ -2,7 +2,8 @@
 """Benchmark the speech-to-FAP estimator (issue 4): end to end and streaming, one core.
 
 End to end = read the audio file, features, network, post-processing, write the ``.fap``
-(what ``fapkit speech2fap`` does). The baseline, run side by side on the same audio, is a
+(what ``fapkit speech2fap`` does: frames streamed to the file as they are computed, so memory
+stays flat; the rows "whole sequence in memory" are the earlier way, for comparison). The baseline, run side by side on the same audio, is a
 straightforward per-block implementation (a Python loop: one block's autocorrelation with
 numpy, scipy.linalg.solve_toeplitz, the network on one row, the post-processing per frame);
 it is run on the first minute only and scaled, to keep the run short.
@@ -83,7 +84,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import fapkit
-    from fapkit.cli.speech2fap import estimate_file
+    from fapkit.cli.speech2fap import estimate_file, stream_file
     from fapkit.speech import SpeechToFap
     from fapkit.speech.corpus import load_wav16
     from fapkit.speech.features import features
@@ -96,20 +97,27 @@ def main(argv=None) -> int:
         estimate_file(wav, weights=args.weights)    # warm-up (imports, numba cache)
 
         rows = []
+        t = time.perf_counter()
+        stream_file(wav, out, weights=args.weights)
+        ts = time.perf_counter() - t
+        rows.append(("end to end, streamed to .fap (fapkit speech2fap)", ts, seconds / ts))
+        t = time.perf_counter()
+        stream_file(wav, Path(tmp) / "speech_s.fba", weights=args.weights)
+        ts = time.perf_counter() - t
+        rows.append(("end to end, streamed to .fba (fapkit speech2fap)", ts, seconds / ts))
         t0 = time.perf_counter()
         seq = estimate_file(wav, weights=args.weights)
         t1 = time.perf_counter()
         fapkit.write(seq, out)
         t2 = time.perf_counter()
         total = t2 - t0
-        rows.append(("end to end (read+features+network+post+write .fap)", total, seconds / total))
+        rows.append(("whole sequence in memory, then write .fap", total, seconds / total))
         rows.append(("  of which estimate_file (read, stream, estimate)", t1 - t0, seconds / (t1 - t0)))
         rows.append(("  of which write .fap", t2 - t1, seconds / (t2 - t1)))
         t = time.perf_counter()
         fapkit.write(seq, Path(tmp) / "speech.fba")
         tw = time.perf_counter() - t
         rows.append(("  (write .fba instead, for comparison)", tw, seconds / tw))
-        rows.append(("end to end with .fba output", (t1 - t0) + tw, seconds / ((t1 - t0) + tw)))
 
         x16 = load_wav16(wav) if args.rate == 16000 else None
         if x16 is not None:

@@ -11,12 +11,27 @@ plug-ins do), with its one gain fitted on the training split.
 Silence: frames whose block centre lies in a silence phone; the share of them with open_jaw
 below 5 % of its range (spec/faps.csv typical range), over all of them, over the interior
 ones (both neighbours silent too, so the block does not straddle speech), and for the
-reference itself (whose coarticulated trajectory also takes a few frames to close).
+reference itself (100 % with pause closure; with ``--reference-closure 0`` the blend's
+tails keep it open for a few frames into a pause).
+The target of issue 4 is the "all" column (>= 95 %); the interior column only says where
+the misses are.
+"silence with speech energy": the share of silence frames whose block energy is within 20 dB
+of the running speech peak, i.e. the labels say silence where the audio is speech (mostly
+pocketsphinx alignments of the espeak-ng voices, 10 ms resolution); the estimate cannot be
+quiet there and should not be. It only explains misses; the target stays on all frames.
 Visemes: share of frames whose viseme_select1 is the viseme of the phone at the block centre
 (all frames, and speech frames only); chance over 15 classes is about 7 %.
 
+The reference is recomputed from each utterance's phone timings (``<id>.segs``, the real
+clips' labels) with ``--reference-closure S`` seconds of pause closure
+(fapkit.speech.visemes.PAUSE_CLOSURE_S by default; 0 = the coarticulation model the first
+shipped weights were trained on), so weights trained on either target model can be scored
+against both.
+
     python tools/eval_speech.py /work/corpus/synth --real /work/corpus/real \\
-        --weights default paper --plots /tmp/speech_eval
+        --weights paper context --plots /tmp/speech_eval
+    python tools/eval_speech.py /work/corpus/synth --real /work/corpus/real \\
+        --weights paper context --reference-closure 0
 """
 from __future__ import annotations
 
@@ -27,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from fapkit import spec
-from fapkit.speech import corpus, postprocess
+from fapkit.speech import corpus, postprocess, visemes
 from fapkit.speech.estimator import speech_to_fap
 from fapkit.speech.features import FeatureExtractor
 from fapkit.speech.network import OUTPUT_FAPS, load_network
@@ -45,6 +60,12 @@ def baseline_envelope(x16: np.ndarray) -> np.ndarray:
     return postprocess.lowpass(env[:, None], env[:1], env[-1:])[:, 0]
 
 
+def speech_energy(x16: np.ndarray, within_db: float = 20.0) -> np.ndarray:
+    """Blocks whose energy is within ``within_db`` of the running speech peak, bool (n,)."""
+    f = FeatureExtractor(30.0).feed(x16)
+    return f["energy_db"] - f["peak_db"] > -within_db
+
+
 def estimate(x16, weights, **kw) -> tuple:
     """FAPU (n, 5) of FAPs 3, 6, 7, 12, 13 and viseme_select1 (n,)."""
     seq = speech_to_fap(x16, 16000, weights=weights, visemes=True, **kw)
@@ -52,16 +73,27 @@ def estimate(x16, weights, **kw) -> tuple:
             seq.viseme[:, 0].copy())
 
 
-def real_clips(dirs) -> list:
+def real_clips(dirs, closure: float = visemes.PAUSE_CLOSURE_S) -> list:
     out = []
     for d in dirs:
         for wav in sorted(Path(d).glob("*.wav")):
             for lab in (wav.with_name(wav.stem + "_phone.lab"), wav.with_suffix(".lab")):
                 if lab.exists():
                     x = corpus.load_wav16(wav)
-                    out.append((wav.stem, x, corpus.targets_for(corpus.read_htk_lab(lab), len(x))))
+                    out.append((wav.stem, x, corpus.targets_for(corpus.read_htk_lab(lab), len(x),
+                                                                pause_closure=closure)))
                     break
     return out
+
+
+def load(corpus_dir, entry, closure: float) -> tuple:
+    """(samples16, targets) of a corpus entry, the targets recomputed from its phone timings
+    with ``closure`` seconds of pause closure (module doc)."""
+    x, tg = corpus.load_utterance(corpus_dir, entry)
+    segs = Path(corpus_dir) / f"{entry['id']}.segs"
+    if segs.exists():
+        tg = corpus.targets_for(corpus.read_festival_segs(segs), len(x), pause_closure=closure)
+    return x, tg
 
 
 def interior(silent: np.ndarray) -> np.ndarray:
@@ -97,7 +129,11 @@ def main(argv=None) -> int:
     ap.add_argument("--plots", type=Path)
     ap.add_argument("--max-utts", type=int, default=0, help="limit per set (0 = all)")
     ap.add_argument("--pause-tau", type=float, default=postprocess.PAUSE_TAU)
+    ap.add_argument("--reference-closure", type=float, default=visemes.PAUSE_CLOSURE_S,
+                    metavar="S", help="pause closure of the reference in seconds (module doc; "
+                                      f"default {visemes.PAUSE_CLOSURE_S}, 0 = the first model)")
     args = ap.parse_args(argv)
+    rc = args.reference_closure
 
     index = corpus.read_index(args.corpus)
     test = [e for e in index if e["split"] == "test"]
@@ -112,7 +148,7 @@ def main(argv=None) -> int:
     # Baseline gain: least squares of the reference open_jaw on the envelope (training split).
     num = den = 0.0
     for e in train_entries:
-        x, tg = corpus.load_utterance(args.corpus, e)
+        x, tg = load(args.corpus, e, rc)
         env = baseline_envelope(x)
         num += float(env @ (tg["fap"][:, 0] * SCALE[0]))
         den += float(env @ env)
@@ -121,19 +157,20 @@ def main(argv=None) -> int:
     for name, entries in sets.items():
         if args.max_utts:
             entries = entries[:: max(1, len(entries) // args.max_utts)][: args.max_utts]
-        data[name] = [(e["id"], *corpus.load_utterance(args.corpus, e)) for e in entries]
-    clips = real_clips(args.real)
+        data[name] = [(e["id"], *load(args.corpus, e, rc)) for e in entries]
+    clips = real_clips(args.real, rc)
     if clips:
         data["real speech (" + ", ".join(c[0] for c in clips) + ")"] = clips
 
     names = [spec.fap(n).name for n in OUTPUT_FAPS]
-    print(f"baseline gain {gain:.1f} FAPU per unit envelope; pause tau {args.pause_tau} s\n")
+    print(f"baseline gain {gain:.1f} FAPU per unit envelope; pause tau {args.pause_tau} s; "
+          f"reference pause closure {rc} s\n")
     print("| set | weights | frames | " + " | ".join(f"r {n}" for n in names) + " | "
           + " | ".join(f"RMSE {n}" for n in names)
           + " | baseline r open_jaw | baseline RMSE | silent frames | quiet in silence | "
-          "quiet in silence interior | reference quiet | baseline quiet | viseme accuracy | "
-          "viseme accuracy in speech |")
-    print("|" + "---|" * (3 + 2 * len(names) + 9))
+          "quiet in silence interior | reference quiet | baseline quiet | silence with speech "
+          "energy | viseme accuracy | viseme accuracy in speech |")
+    print("|" + "---|" * (3 + 2 * len(names) + 10))
     results = {}
     for set_name, items in data.items():
         ref = np.concatenate([tg["fap"] * SCALE for _, _, tg in items])
@@ -141,6 +178,8 @@ def main(argv=None) -> int:
         inner = np.concatenate([interior(tg["silent"]) for _, _, tg in items])
         ref_vis = np.concatenate([tg["viseme"] for _, _, tg in items]).astype(np.int64)
         base = np.concatenate([gain * baseline_envelope(x) for _, x, _ in items])
+        energetic = np.concatenate([speech_energy(x) for _, x, _ in items])
+        loud_sil = float(np.mean(energetic[silent])) if silent.any() else float("nan")
         for w in args.weights:
             outs = [estimate(x, w, pause_tau=args.pause_tau) for _, x, _ in items]
             est = np.concatenate([o[0] for o in outs])
@@ -155,7 +194,7 @@ def main(argv=None) -> int:
                   + f" | {m['base_r']:.3f} | {m['base_rmse']:.0f} | {m['silent']} | "
                   f"{100 * m['quiet']:.1f}% | {100 * m['quiet_interior']:.1f}% | "
                   f"{100 * m['ref_quiet']:.1f}% | {100 * m['base_quiet']:.1f}% | "
-                  f"{100 * m['viseme_acc']:.1f}% | {100 * m['viseme_acc_speech']:.1f}% |")
+                  f"{100 * loud_sil:.1f}% | {100 * m['viseme_acc']:.1f}% | {100 * m['viseme_acc_speech']:.1f}% |")
     if args.plots:
         plot(results, data, args.plots)
     return 0

@@ -25,6 +25,12 @@ silence at both ends (the aligner needs it).
     python tools/make_speech_corpus.py /work/corpus/synth --sentences 360 --espeak-only \
         --espeak en-us+m3,en-gb+f2,en-us+f4 --espeak-heldout en-gb-scotland+m1
     python tools/make_speech_corpus.py /work/corpus/synth --video-targets 120
+    python tools/make_speech_corpus.py /work/corpus/synth --retarget
+
+``--retarget`` rewrites every ``<id>.npz`` / ``<id>.fap`` of an existing corpus from its
+``<id>.segs`` and audio length with the current coarticulation model
+(fapkit.speech.visemes; ``--pause-closure S`` sets the pause ramp, 0 = the model of the first
+shipped weights): the same targets a fresh run would write, without speaking anything again.
 
 ``--video-targets`` is the paper's own route (section 5): the targets are rendered as a marker
 video of the generic head (tools/make_marker_video.py) and estimated back with the video
@@ -104,10 +110,39 @@ def read_segs(path) -> list:
     return read_festival_segs(path)
 
 
+#: Pause ramp of the targets (s); None = fapkit.speech.visemes.PAUSE_CLOSURE_S (``--pause-closure``).
+PAUSE_CLOSURE = None
+
+
 def targets_for(phones, n_samples: int, rate: int, fps: float = FPS) -> dict:
     """Frame targets (fapkit.speech.corpus.targets_for) for audio at ``rate``."""
     from fapkit.speech.corpus import targets_for as tf
-    return tf(phones, -(-n_samples * 16000 // rate), fps)
+    from fapkit.speech.visemes import PAUSE_CLOSURE_S
+    closure = PAUSE_CLOSURE_S if PAUSE_CLOSURE is None else PAUSE_CLOSURE
+    return tf(phones, -(-n_samples * 16000 // rate), fps, closure)
+
+
+def retarget(out: Path) -> None:
+    """``--retarget``: rewrite the targets of every utterance in ``out/corpus.json`` from its
+    ``.segs`` and audio length (module doc)."""
+    import soundfile as sf
+
+    index = json.loads((out / "corpus.json").read_text())
+    changed = 0
+    for e in index:
+        info = sf.info(str(out / f"{e['id']}.wav"))
+        tg = targets_for(read_segs(out / f"{e['id']}.segs"), info.frames, info.samplerate)
+        if len(tg["fap"]) != e["frames"]:
+            raise SystemExit(f"{e['id']}: {len(tg['fap'])} target frames, corpus.json says "
+                             f"{e['frames']}")
+        old = out / f"{e['id']}.npz"
+        if old.exists():
+            with np.load(old) as z:
+                changed += not np.array_equal(z["fap"], tg["fap"])
+        else:
+            changed += 1
+        write_targets(out / e["id"], tg)
+    print(f"retargeted {len(index)} utterances ({changed} changed)")
 
 
 def write_targets(base: Path, tg: dict) -> None:
@@ -301,8 +336,19 @@ def main(argv=None) -> int:
     ap.add_argument("--video-targets", type=int, default=0, metavar="N",
                     help="for an existing corpus: the paper's route (marker video of the targets "
                          "-> fapkit video2fap -> <id>.video.npz) for N training utterances")
+    ap.add_argument("--retarget", action="store_true",
+                    help="for an existing corpus: rewrite the targets from the .segs files")
+    ap.add_argument("--pause-closure", type=float, default=None, metavar="S",
+                    help="pause ramp of the targets in seconds (default: "
+                         "fapkit.speech.visemes.PAUSE_CLOSURE_S; 0 = none)")
     args = ap.parse_args(argv)
     import soundfile as sf
+
+    global PAUSE_CLOSURE
+    PAUSE_CLOSURE = args.pause_closure
+    if args.retarget:
+        retarget(args.out)
+        return 0
 
     if args.video_targets:
         make_video_targets(args.out, args.video_targets, args.jobs)

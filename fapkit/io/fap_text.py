@@ -48,6 +48,7 @@ _FBA_START = b"\x00\x00\x01\xba"
 _UTF8_BOM = b"\xef\xbb\xbf"
 
 __all__ = ["decode_fap_text", "encode_fap_text", "read_fap_text", "write_fap_text", "sniff",
+           "FapTextWriter",
            "CANONICAL_VERSION", "DEFAULT_FPS"]
 
 
@@ -797,7 +798,7 @@ class FapTextWriter:
     """
 
     def __init__(self, path_or_file, fps: float, name: str = "fapkit", *,
-                 buffer_frames: int = 4096, spool_bytes: int = 8 << 20):
+                 buffer_frames: int = 4096, spool_bytes: int = 1 << 20):
         import os
         import tempfile
 

@@ -6,8 +6,10 @@ algorithmic latency). Modules: ``audio`` (loading, mono, polyphase resampling to
 ``features`` (blocks, energy eq. 8, LPC by Levinson-Durbin; the compiled loop is in
 ``_blocks``), ``network`` (numpy inference of the 20-15-5 network and the optional viseme
 head), ``postprocess`` (pauses, eq. 9 filter, FAPU), ``visemes`` (phone/viseme tables,
-coarticulated targets, FAP 1), ``corpus`` (training/evaluation data), ``train`` (torch,
-extra ``train``). Shipped weights and their model card: ``weights/``.
+coarticulated targets, closed in pauses, FAP 1), ``corpus`` (training/evaluation data),
+``train`` (torch, extra ``train``). Shipped weights and their model card: ``weights/``.
+``fapkit speech2fap`` (cli/speech2fap.py ``stream_file``) writes the frames to the file as
+they come, so memory stays flat.
 """
 from .estimator import SpeechToFap, speech_to_fap
 

@@ -54,8 +54,12 @@ def n_blocks(n_samples16: int, fps: float) -> int:
     return int(np.searchsorted(b, n_samples16, side="right")) - 1
 
 
-def targets_for(phones, n_samples16: int, fps: float = 30.0) -> dict:
+def targets_for(phones, n_samples16: int, fps: float = 30.0,
+                pause_closure: float = visemes.PAUSE_CLOSURE_S) -> dict:
     """Frame targets for an utterance of ``n_samples16`` samples at 16 kHz.
+
+    ``pause_closure`` (s) as for visemes.viseme_trajectories (0: the blend alone, the targets
+    of the first shipped weights).
 
     Returns dict: ``fap`` float32 (n, 5) normalised FAPs 3, 6, 7, 12, 13; ``viseme`` int8 (n,);
     ``silent`` bool (n,) (block centre in a silence phone); ``times`` float64 (n,) block
@@ -64,7 +68,8 @@ def targets_for(phones, n_samples16: int, fps: float = 30.0) -> dict:
     n = n_blocks(n_samples16, fps)
     b = features.block_boundaries(0, n, fps, 16000)
     centre = 0.5 * (b[:-1] + b[1:]) / 16000.0
-    fap, vis = visemes.viseme_trajectories(visemes.phones_to_visemes(phones), centre)
+    fap, vis = visemes.viseme_trajectories(visemes.phones_to_visemes(phones), centre,
+                                           pause_closure)
     return {"fap": fap.astype(np.float32), "viseme": vis.astype(np.int8),
             "silent": vis == visemes.viseme_number("sil"), "times": centre,
             "fps": np.float64(fps)}

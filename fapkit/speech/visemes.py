@@ -55,6 +55,11 @@ DOMINANCE = {"sil": 1.5, "PP": 1.5, "FF": 1.0, "aa": 1.0, "E": 1.0, "ih": 1.0, "
 DOMINANCE_DEFAULT = 0.5
 #: Time constant (s) of the exponential tails of each dominance function.
 DOMINANCE_TAU = 0.04
+#: Pause closure (s): the mouth is neutral (closed) throughout a silence and moves there over
+#: this much of the neighbouring speech (a smoothstep ramp; ``viseme_trajectories``). 0 turns
+#: it off (the dominance blend alone, whose speech tails reach into the pause: the targets of
+#: fapkit's first shipped weights).
+PAUSE_CLOSURE_S = 0.08
 
 # ARPAbet (Festival radio phone set, CMU ARCTIC labels) -> viseme name(s); diphthongs move
 # between two visemes over their duration.
@@ -137,7 +142,7 @@ def phones_to_visemes(phones) -> list:
     return out
 
 
-def viseme_trajectories(segments, times) -> tuple:
+def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S) -> tuple:
     """Coarticulated mouth FAP targets from viseme segments (dominance-function blending).
 
     Each segment ``s`` pulls the mouth towards its target ``T_s`` with a dominance
@@ -146,10 +151,20 @@ def viseme_trajectories(segments, times) -> tuple:
     ``sum_s D_s T_s / sum_s D_s`` (Cohen-Massaro-style blending), so transitions are smooth and
     short segments are undershot, as in real speech.
 
+    Pauses: the blend alone lets the tails of the last and first speech phones reach into a
+    silence, so the mouth is still closing in its first frames and already opening in its last
+    ones. With ``pause_closure`` > 0 the blend is multiplied by ``g = smoothstep(dist /
+    pause_closure)``, ``dist`` the distance (s) to the nearest silence (``sil`` segments, and
+    the time before the first / after the last segment): the mouth is neutral throughout a
+    pause and closes (opens) smoothly over the last (first) ``pause_closure`` seconds of
+    speech, as a speaker's lips are together at the start of a pause.
+
     Parameters
     ----------
     segments : list of (start_s, end_s, viseme_name)
     times : ndarray, float (n,), seconds
+    pause_closure : float
+        Ramp length in seconds (default ``PAUSE_CLOSURE_S``); 0 for the blend alone.
 
     Returns
     -------
@@ -171,11 +186,24 @@ def viseme_trajectories(segments, times) -> tuple:
     dist = np.maximum(0.0, np.abs(times[:, None] - centre[None, :]) - half[None, :])
     dom = alpha[None, :] * np.exp(-dist / DOMINANCE_TAU)
     fap = (dom @ tgt) / np.maximum(dom.sum(axis=1, keepdims=True), 1e-300)
+    if pause_closure > 0:
+        fap *= _pause_gate(start, end, names, times, pause_closure)[:, None]
     inside = (times[:, None] >= start[None, :]) & (times[:, None] < end[None, :])
     seg = np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
     nums = np.array([viseme_number(v) for v in names])
     vis = np.where(seg >= 0, nums[np.maximum(seg, 0)], 0)
     return fap, vis
+
+
+def _pause_gate(start, end, names, times, ramp) -> np.ndarray:
+    """``smoothstep(dist / ramp)`` per time, float64 (n,): 0 in silences (and before the first
+    / after the last segment), rising to 1 at ``ramp`` seconds from the nearest silence."""
+    sil = np.array([v == "sil" for v in names])
+    s0 = np.concatenate([[-np.inf], start[sil], [end.max()]])
+    s1 = np.concatenate([[start.min()], end[sil], [np.inf]])
+    dist = np.maximum(0.0, np.maximum(s0[None, :] - times[:, None], times[:, None] - s1[None, :]))
+    x = np.clip(dist.min(axis=1) / ramp, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
 
 
 @lru_cache(maxsize=None)

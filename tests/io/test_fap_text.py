@@ -681,3 +681,77 @@ def test_whitespace_warning_names_the_earliest_line_of_any_kind_of_line():
     assert seq.values[:, col(3)].tolist() == [5, 6]
     assert msgs == ["t.fap, line 3: separators other than single spaces (runs of spaces); the "
                     "canonical form separates fields by one space and has no trailing blanks"]
+
+
+# ------------------------------------------------------------------ streaming writer
+from fapkit.io.fap_text import FapTextWriter  # noqa: E402
+
+
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(sequences(contiguous=False), st.data())
+def test_property_streaming_writer_is_byte_identical_to_encode(seq, data):
+    """Frames one by one and blocks of frames, in any mix, give encode_fap_text's bytes."""
+    buf = io.BytesIO()
+    w = FapTextWriter(buf, seq.fps, seq.name, buffer_frames=data.draw(st.integers(1, 5)),
+                      spool_bytes=data.draw(st.sampled_from([0, 1 << 20])))
+    i = 0
+    while i < len(seq):
+        k = data.draw(st.integers(1, 4))
+        if data.draw(st.booleans()):
+            for j in range(i, min(i + k, len(seq))):
+                w.write_frame(seq.frame(j))
+        else:
+            w.write_sequence(seq[i:i + k])
+        i += k
+    w.close()
+    assert buf.getvalue() == encode_fap_text(seq)
+    assert w.frames_written == len(seq)
+
+
+def test_streaming_writer_to_a_path_is_atomic(tmp_path):
+    rng = np.random.default_rng(4)
+    n = 300
+    seq = FapSequence(30, np.arange(n), rng.random((n, 68)) < 0.3,
+                      rng.integers(-900, 900, (n, 68)), rng.integers(0, 15, (n, 4)),
+                      rng.integers(0, 6, (n, 6)), name="stream")
+    out = tmp_path / "s.fap"
+    with FapTextWriter(out, 30, "stream", buffer_frames=7) as w:
+        for j in range(len(seq)):
+            w.write_frame(seq.frame(j))
+        assert not out.exists()               # nothing appears before close
+        assert [p.name for p in tmp_path.iterdir()] == []
+    assert out.read_bytes() == encode_fap_text(seq)
+    assert read_fap_text(out) == seq
+    # an exception inside the block leaves the old file untouched and no temporary file
+    with pytest.raises(RuntimeError):
+        with FapTextWriter(out, 30, "other") as w:
+            w.write_sequence(seq[:5])
+            raise RuntimeError("stop")
+    assert out.read_bytes() == encode_fap_text(seq)
+    assert [p.name for p in tmp_path.iterdir()] == ["s.fap"]
+
+
+def test_streaming_writer_empty_and_text_file_object():
+    buf = io.StringIO()
+    with FapTextWriter(buf, 29.97, "none"):
+        pass
+    assert buf.getvalue() == "2.1 none 29.97 0\n"
+    assert encode_fap_text(FapSequence(29.97, np.zeros(0, int), np.zeros((0, 68), bool),
+                                       np.zeros((0, 68), int), name="none")) == b"2.1 none 29.97 0\n"
+
+
+def test_streaming_writer_errors(tmp_path):
+    with pytest.raises(EncodeError, match="frame rate 0 is not a positive number"):
+        FapTextWriter(io.BytesIO(), 0)
+    w = FapTextWriter(io.BytesIO(), 25, "x")
+    seq = FapSequence(25, [-1], np.zeros((1, 68), bool), np.zeros((1, 68), int))
+    with pytest.raises(EncodeError, match="frame number -1 is negative"):
+        w.write_sequence(seq)
+    w.close()
+    with pytest.raises(EncodeError, match="write after close"):
+        w.write_sequence(seq)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        FapTextWriter(tmp_path / "nope" / "a.fap", 25)
+    with pytest.warns(FormatWarning, match="written as 'a_b'"):
+        w = FapTextWriter(io.BytesIO(), 25, "a b")
+    assert w.name == "a_b"

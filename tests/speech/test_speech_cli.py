@@ -120,3 +120,79 @@ def test_train_missing_corpus(tmp_path, capsys):
     pytest.importorskip("torch")
     assert main(["train", str(tmp_path), "-o", str(tmp_path / "w.npz")]) == 2
     assert "no corpus.json" in capsys.readouterr().err
+
+
+def test_speech2fap_streams_fap_bytes_identical_to_the_whole_sequence(tmp_path, monkeypatch):
+    """Reading 0.25 s at a time, the streamed .fap is byte for byte what writing the whole
+    sequence gives (and what the API estimates)."""
+    from fapkit.cli import speech2fap
+    from fapkit.io.fap_text import encode_fap_text
+
+    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.25)
+    out = tmp_path / "s.fap"
+    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 0
+    whole = speech2fap.estimate_file(SAMPLE)
+    assert out.read_bytes() == encode_fap_text(whole)
+    api = speech_to_fap(SAMPLE)
+    assert whole.values.tolist() == api.values.tolist()
+    assert whole.viseme.tolist() == api.viseme.tolist()
+
+
+def test_speech2fap_streams_fba_in_blocks(tmp_path, monkeypatch):
+    """.fba: encoded in blocks (an I-plane each); decodes to the frames of the one-shot
+    encoding within its quantisation, with the same masks, visemes and frame numbers."""
+    from fapkit.cli import speech2fap
+    from fapkit.io.fba import decode_fba, encode_fba
+
+    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.5)
+    monkeypatch.setattr(speech2fap._FbaSink, "BLOCK", 40)
+    out = tmp_path / "s.fba"
+    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 0
+    whole = speech2fap.estimate_file(SAMPLE)
+    assert len(whole) > 3 * 40
+    got, ref = fapkit.read(out), decode_fba(encode_fba(whole))
+    assert got.frame_numbers.tolist() == whole.frame_numbers.tolist()
+    assert np.array_equal(got.mask, whole.mask) and np.array_equal(got.viseme, whole.viseme)
+    err_stream = np.abs(got.values.astype(int) - whole.values).max()
+    err_whole = np.abs(ref.values.astype(int) - whole.values).max()
+    assert err_stream <= max(err_whole, 2)
+
+
+def test_speech2fap_failure_leaves_no_output(tmp_path, monkeypatch, capsys):
+    """An error in the middle of the stream: no output file, no temporary file, the old file
+    untouched."""
+    from fapkit.cli import speech2fap
+    from fapkit.errors import FapkitError
+    from fapkit.speech.estimator import SpeechToFap
+
+    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.25)
+    calls = {"n": 0}
+    real_feed = SpeechToFap.feed_arrays
+
+    def failing(self, chunk):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise FapkitError("simulated failure")
+        return real_feed(self, chunk)
+
+    monkeypatch.setattr(SpeechToFap, "feed_arrays", failing)
+    for ext in ("fap", "fba"):
+        calls["n"] = 0
+        out = tmp_path / f"s.{ext}"
+        out.write_bytes(b"old")
+        assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 2
+        assert "simulated failure" in capsys.readouterr().err
+        assert out.read_bytes() == b"old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.fap", "s.fba"]
+
+
+def test_speech2fap_checks_the_output_before_work(tmp_path, capsys):
+    assert main(["speech2fap", str(SAMPLE), "-o", str(tmp_path / "no" / "s.fap")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_speech2fap_fba_frame_rate_refused_before_any_file(tmp_path, capsys):
+    out = tmp_path / "s.fba"
+    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--fps", "29.3"]) == 2
+    assert "s.fba: frame rate 29.3 cannot be written" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
