@@ -21,7 +21,8 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, EncodeError, FormatWarning
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapSequence
-from .registry import Format, atomic_output, open_source, register_format, source_name
+from .registry import (Format, OutputWriter, atomic_output, open_source, register_format,
+                       source_name)
 
 #: Header version fapkit writes (spec/fap-text-format.md, "Canonical form").
 CANONICAL_VERSION = "2.1"
@@ -760,7 +761,7 @@ def write_fap_text(seq: FapSequence, path_or_file) -> None:
         f.write(data)
 
 
-class FapTextWriter:
+class FapTextWriter(OutputWriter):
     """Streaming writer of the canonical text form: frames in, ``encode_fap_text`` bytes out.
 
     The output is byte-identical to ``encode_fap_text`` of the sequence of all frames written,
@@ -885,15 +886,6 @@ class FapTextWriter:
         self._closed = True
         self._pending = []
         self._body.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 def sniff(head: bytes) -> bool:

@@ -26,7 +26,8 @@ from ..errors import (DecodeError, EncodeError, FapRangeError, FormatWarning, Ra
                       TruncatedStreamError)
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
 from . import _arith
-from .registry import Format, atomic_output, open_source, register_format, source_name
+from .registry import (Format, OutputWriter, atomic_output, open_source, register_format,
+                       source_name)
 
 __all__ = ["encode_fba", "decode_fba", "read_fba", "write_fba", "FbaEncoder", "FbaDecoder",
            "iter_fba_frames", "reconstruct", "stream_info", "OBJECT_START_CODE",
@@ -294,7 +295,7 @@ def _lg2_rising(n, m):
     return (gammaln(n + m) - gammaln(n)) / math.log(2)
 
 
-class FbaEncoder:
+class FbaEncoder(OutputWriter):
     """Streaming FBA encoder: ``write_frame`` frames, then ``close``.
 
     Frames are buffered in blocks of ``buffer_frames`` (so memory stays bounded); each block
@@ -401,12 +402,6 @@ class FbaEncoder:
         self._f.write(w.take_bytes())
         self._closed = True
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
 
     # ---------------------------------------------------------------- blocks
     def _flush_frames(self):

@@ -290,3 +290,29 @@ def write(seq, path_or_file, format: str | None = None, **kw) -> None:
         except TypeError:   # a subclass with its own constructor: leave it as it is
             raise exc from None
         raise named from exc
+
+
+class OutputWriter:
+    """Base of writers that produce their output bit by bit (streaming encoders, video files).
+
+    Used as a context manager, a writer is closed (output finished and, for a path, renamed
+    into place) when the block ends normally and aborted (nothing left behind) when it raises.
+    Subclasses implement ``close``; ``abort`` by default only marks the writer done.
+    """
+
+    def close(self) -> None:  # pragma: no cover - every subclass has its own
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        """Give up without finishing the output."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+        return False
+

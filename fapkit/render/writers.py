@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import AudioWarning, EncodeError, FapkitError, MissingDependencyError
 from .._optional import import_optional
-from ..io.registry import atomic_output
+from ..io.registry import OutputWriter, atomic_output
 
 # ---------------------------------------------------------------------------------------- PNG
 
@@ -95,7 +95,7 @@ def _flatten(img, background) -> np.ndarray:
     return np.clip(img[:, :, :3] * a + bg * (1.0 - a) + 0.5, 0, 255).astype(np.uint8)
 
 
-class FrameWriter:
+class FrameWriter(OutputWriter):
     """Base class: ``write(frame)`` per frame, ``close()`` at the end (or use ``with``)."""
 
     #: Number of frames written so far.
@@ -110,16 +110,6 @@ class FrameWriter:
     def abort(self) -> None:
         """Give up: remove what was written (a failed render leaves nothing behind)."""
         self.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
 
 
 class PngFolderWriter(FrameWriter):

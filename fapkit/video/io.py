@@ -22,6 +22,7 @@ import numpy as np
 from .._optional import import_optional
 from ..errors import DecodeError, FapkitError
 from ..face.camera import Camera
+from ..io.registry import OutputWriter
 
 #: Vertical field of view assumed when no camera is given, degrees.
 DEFAULT_FOV_Y_DEG = 25.0
@@ -166,7 +167,7 @@ def resolve_camera(camera, width, height) -> Camera:
         raise FapkitError(str(exc)) from None
 
 
-class VideoWriter:
+class VideoWriter(OutputWriter):
     """Write RGB frames to an MP4 (H.264) with PyAV, atomically (temp file renamed on close).
 
     Parameters
@@ -214,15 +215,6 @@ class VideoWriter:
         finally:
             if self._tmp.exists():
                 self._tmp.unlink()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
 
 
 def draw_markers(image, detected, projected, status=None) -> np.ndarray:
