@@ -1,8 +1,7 @@
 """FAPU from neutral feature points, as the standard defines them (spec/fapu.csv)."""
-import numpy as np
 import pytest
 
-from fapkit import FapuValues, spec
+from fapkit import FapuValues
 from fapkit.errors import FaceModelError
 
 # A made-up neutral face in millimetres (x to the face's left, y up).

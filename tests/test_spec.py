@@ -1,6 +1,5 @@
 """The standard's tables: generated module in sync, counts, look-ups, table facts."""
 import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from fapkit import FapSequence, FapuValues, spec
+from fapkit import FapSequence, FapuValues
 from fapkit.errors import FapkitError
 from fapkit.stream import normalization_scale
 

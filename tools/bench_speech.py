@@ -142,8 +142,8 @@ def main(argv=None) -> int:
               f"weights {args.weights or 'default'} ({w.n_inputs}-"
               f"{'-'.join(str(W.shape[1]) for W in w.weights)}"
               f"{', viseme head' if w.has_viseme_head else ''})\n")
-        print(f"| stage | seconds | x real time | vs baseline |")
-        print(f"|---|---|---|---|")
+        print("| stage | seconds | x real time | vs baseline |")
+        print("|---|---|---|---|")
         base = rows[-1][1] if x16 is not None else None
         for name, sec, rt in rows:
             vs = f"{base / sec:.1f}x" if base else "-"

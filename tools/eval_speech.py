@@ -45,7 +45,7 @@ from fapkit import spec
 from fapkit.speech import corpus, postprocess, visemes
 from fapkit.speech.estimator import speech_to_fap
 from fapkit.speech.features import FeatureExtractor
-from fapkit.speech.network import OUTPUT_FAPS, load_network
+from fapkit.speech.network import OUTPUT_FAPS
 from fapkit.stream import normalization_scale
 
 SCALE = normalization_scale()[[spec.fap(n).index for n in OUTPUT_FAPS]]

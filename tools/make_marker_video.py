@@ -122,7 +122,7 @@ def render_frames(head, layout, values, translation, camera, lighting="front", n
     r = Renderer(camera.width, camera.height, camera=camera, supersample=supersample,
                  background=(0.80, 0.84, 0.88), light_dir=light, ambient=amb, diffuse=dif)
     rng = np.random.default_rng(seed + 2)
-    h, w = camera.height, camera.width
+    w = camera.width
     gain = None
     if lighting == "uneven":
         # a brightness ramp across the face (markers too), like a lamp on one side

@@ -42,14 +42,9 @@ def run(args) -> int:
     fap_path = out / "sample.fap"
     fapkit.write(seq, fap_path)
     print(f"wrote   {fap_path}")
-    try:
-        from ..io import fba  # noqa: F401
-    except ImportError:
-        print("skipped .fba (binary codec fapkit.io.fba not in this build)")
-    else:
-        fba_path = out / "sample.fba"
-        fapkit.write(seq, fba_path)
-        print(f"wrote   {fba_path}")
+    fba_path = out / "sample.fba"
+    fapkit.write(seq, fba_path)
+    print(f"wrote   {fba_path}")
 
     findings = fapkit.validate(seq)
     print(f"validate: {len(findings)} finding(s)")

@@ -10,7 +10,6 @@ Everything tolerated is reported with an ``AudioWarning``; everything refused ra
 """
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from fractions import Fraction
@@ -74,7 +73,7 @@ def load_audio(source, *, target_rate: int = TARGET_RATE) -> tuple:
     name = _name(source)
     try:
         with sf.SoundFile(source) as f:
-            rate, channels, subtype = f.samplerate, f.channels, f.subtype
+            rate, subtype = f.samplerate, f.subtype
             data = f.read(dtype="float32", always_2d=True)
     except (sf.LibsndfileError, RuntimeError, TypeError) as exc:
         raise DecodeError(f"not an audio file libsndfile can read ({exc}); expected WAV, FLAC, "

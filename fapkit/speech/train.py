@@ -21,19 +21,14 @@ import time
 
 import numpy as np
 
-from ..errors import MissingDependencyError
+from .._optional import import_optional
 from . import corpus
-from .estimator import SpeechToFap
 from .features import FeatureExtractor, N_FEATURES
 from .network import PAPER_HIDDEN, Network
 
 
 def _torch():
-    try:
-        import torch
-    except ImportError:
-        raise MissingDependencyError("torch", "train", "training the speech network") from None
-    return torch
+    return import_optional("torch", "train", "training the speech network")
 
 
 def augment(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:

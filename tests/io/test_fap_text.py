@@ -444,7 +444,7 @@ ERRORS = [
     ("fps-zero", (DATA / "fps_zero.fap").read_bytes(), 1, "frame rate 0 is not positive"),
     ("fps-negative", b"2.1 x -25 1\n", 1, "frame rate -25 is not positive"),
     ("nframes", b"2.1 x 25 many\n", 1, "number of frames as a non-negative integer"),
-    ("not-mask", f"2.1 x 25 1\n1 2 3\n".encode(), 2, "expected a mask line of 68 flags 0/1, got '1 2 3'"),
+    ("not-mask", b"2.1 x 25 1\n1 2 3\n", 2, "expected a mask line of 68 flags 0/1, got '1 2 3'"),
     ("bad-flag", (DATA / "bad_flag.fap").read_bytes(), 2, "mask flag 3 is '2'; expected 0 or 1"),
     ("short-mask", f"2.1 x 25 2\n{_flags()}\n0 1\n{_flags()[:-2]}\n1 2\n".encode(), 4,
      "expected a mask line of 68 flags 0/1, got 67 fields"),
