@@ -1195,33 +1195,36 @@ class FbaDecoder:
         src.pos = p
         return out
 
+    def _high_level(self, period, intra, fap, prev):
+        """One viseme (fap 1) or expression (fap 2) segment and its raw bits after it.
+
+        Returns (reconstructed coded fields, the full row of FAP sub-fields)."""
+        src = self._src
+        at = src.pos
+        if fap == 1:
+            fields, ids, what, width = _VIS_FIELDS, (period.vis_ids_i if intra else period.vis_ids_p), \
+                "viseme", NUM_VISEME_FIELDS
+        else:
+            fields, ids, what, width = _EXP_FIELDS, (period.exp_ids_i if intra else period.exp_ids_p), \
+                "expression", NUM_EXPRESSION_FIELDS
+        syms = self._arith(period, ids, what)
+        rec, bad = period.hl_decode(fields, syms, None if intra else prev[0], intra)
+        if bad is not None:
+            raise _Stop(f"corrupt {what} segment: {bad.name} outside {bad.min}..{bad.max}", at)
+        row = [0] * width
+        for f, r in zip(fields, rec):
+            row[f.index] = r
+        for raw in _HL_RAW[fap]:
+            row[raw.index] = src.u(1, raw.name)
+        return rec, row
+
     def _segments(self, period, intra, vis_prev, exp_prev):
         src = self._src
         vis = exp = None
         if period.vis:
-            at = src.pos
-            syms = self._arith(period, period.vis_ids_i if intra else period.vis_ids_p, "viseme")
-            rec, bad = period.hl_decode(_VIS_FIELDS, syms, None if intra else vis_prev[0], intra)
-            if bad is not None:
-                raise _Stop(f"corrupt viseme segment: {bad.name} outside {bad.min}..{bad.max}", at)
-            row = [0] * NUM_VISEME_FIELDS
-            for f, r in zip(_VIS_FIELDS, rec):
-                row[f.index] = r
-            for raw in _HL_RAW[1]:
-                row[raw.index] = src.u(1, raw.name)
-            vis = (rec, row)
+            vis = self._high_level(period, intra, 1, vis_prev)
         if period.exp:
-            at = src.pos
-            syms = self._arith(period, period.exp_ids_i if intra else period.exp_ids_p, "expression")
-            rec, bad = period.hl_decode(_EXP_FIELDS, syms, None if intra else exp_prev[0], intra)
-            if bad is not None:
-                raise _Stop(f"corrupt expression segment: {bad.name} outside {bad.min}..{bad.max}", at)
-            row = [0] * NUM_EXPRESSION_FIELDS
-            for f, r in zip(_EXP_FIELDS, rec):
-                row[f.index] = r
-            for raw in _HL_RAW[2]:
-                row[raw.index] = src.u(1, raw.name)
-            exp = (rec, row)
+            exp = self._high_level(period, intra, 2, exp_prev)
         if len(period.cols):
             at = src.pos
             if intra:
