@@ -27,6 +27,12 @@ def register(subparsers) -> None:
     p.add_argument("--targets", choices=("phones", "video"), default="phones",
                    help="phone-derived targets (default) or the paper's route: FAPs estimated "
                         "from a marker video of them (make_speech_corpus.py --video-targets)")
+    p.add_argument("--silence-weight", type=float, default=1.0, metavar="W",
+                   help="loss weight of frames labelled silence and of the frame on either "
+                        "side of a pause (default 1 = plain MSE)")
+    p.add_argument("--silence-clean-db", type=float, default=None, metavar="DB",
+                   help="training only: a frame labelled silence whose energy is within DB "
+                        "of the running speech peak gets weight 0 (default: keep all labels)")
     p.add_argument("--no-augment", action="store_true",
                    help="no gain/noise or speed augmentation")
     p.set_defaults(func=run)
@@ -49,7 +55,8 @@ def run(args) -> int:
     net = train(args.corpus, past=past, future=future, hidden=hidden, epochs=args.epochs,
                 seed=args.seed, lr=args.lr, batch=args.batch, augment_data=not args.no_augment,
                 input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed,
-                targets=args.targets)
+                targets=args.targets, silence_weight=args.silence_weight,
+                silence_clean_db=args.silence_clean_db)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "
           f"validation MSE {net.meta['val_mse_halved']:.5f} (halved units)")

@@ -13,6 +13,11 @@ once per factor resampled so that it plays ``1 / factor`` times as long with for
 pitch scaled by ``factor`` (speed perturbation; the phone times are scaled with it and the
 targets recomputed). That imitates shorter and longer vocal tracts, i.e. more speakers than
 the corpus's voices.
+
+Loss weights (optional, ``frame_weights``): frames labelled silence and the frame on either
+side of a pause can weigh more in the MSE (``silence_weight``), and silence labels that the
+block energy contradicts can be dropped from training (``silence_clean_db``). The default
+(1, None) is the plain MSE, computed exactly as without the option.
 """
 from __future__ import annotations
 
@@ -85,11 +90,54 @@ def build_dataset(corpus_dir, entries, fps=30.0, augment_seed=None, key="inputs"
     return out
 
 
+def frame_weights(silent: np.ndarray, rel_db: np.ndarray, silence_weight: float = 1.0,
+                  clean_db=None) -> np.ndarray:
+    """Per-frame weights of the FAP training loss.
+
+    Frames labelled silence, and the frame on either side of each pause, get
+    ``silence_weight``; every other frame 1. With ``clean_db``, a frame labelled silence
+    whose block energy is within ``clean_db`` dB of the running speech peak is taken for
+    speech the alignment missed (pocketsphinx on the espeak-ng voices): weight 0, and it
+    counts as speech for the neighbour rule. Training only; the evaluation reference is
+    never changed.
+
+    Parameters
+    ----------
+    silent : ndarray, bool (n,)
+        Frame labelled silence by the phone timings.
+    rel_db : ndarray, float64 (n,)
+        Block energy minus the running peak, dB (column 0 of the network inputs).
+    silence_weight : float
+        Weight of silence frames and of the frames next to a pause (1 = unweighted).
+    clean_db : float or None
+        Energy margin below the peak, dB, above which a silence label is dropped; None
+        keeps every label.
+
+    Returns
+    -------
+    ndarray, float32 (n,)
+        Weights, >= 0.
+    """
+    silent = np.asarray(silent, bool)
+    w = np.ones(len(silent), np.float32)
+    if clean_db is not None:
+        doubtful = silent & (np.asarray(rel_db, np.float64) > -float(clean_db))
+        silent = silent & ~doubtful
+    else:
+        doubtful = np.zeros_like(silent)
+    near = silent.copy()
+    near[1:] |= silent[:-1]
+    near[:-1] |= silent[1:]
+    w[near] = silence_weight
+    w[doubtful] = 0.0
+    return w
+
+
 def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, epochs: int = 40,
           seed: int = 0, lr: float = 3e-3, batch: int = 256, fps: float = 30.0,
           augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
           speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
-          log=print) -> Network:
+          silence_weight: float = 1.0, silence_clean_db=None, log=print) -> Network:
     """Train a network on a corpus directory; returns the best-validation ``Network``.
 
     Parameters
@@ -112,6 +160,13 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         "video": train on the utterances that have FAPs estimated from a marker video of
         their targets (the paper's route; no speed perturbation, which would need phone
         targets); validation stays on the phone-derived targets.
+    silence_weight : float
+        Loss weight of training frames labelled silence and of the frames next to a pause
+        (``frame_weights``); 1 (default) is the plain mean squared error, bit for bit.
+    silence_clean_db : float or None
+        Drop (weight 0) training silence labels whose block energy is within this many dB
+        of the running peak (``frame_weights``); None (default) keeps all. Validation and
+        evaluation references are unchanged.
     epochs, seed, lr, batch : training settings.
     """
     torch = _torch()
@@ -142,6 +197,12 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         return (torch.tensor(X, dtype=torch.float32), torch.tensor(Y, dtype=torch.float32),
                 torch.tensor(V))
     Xtr, Ytr, Vtr = assemble(dtr)
+    weighted = silence_weight != 1.0 or silence_clean_db is not None
+    if weighted:
+        Wtr = torch.tensor(np.concatenate([frame_weights(d[2], d[0][:, 0], silence_weight,
+                                                         silence_clean_db) for d in dtr]))
+        log(f"loss weights: silence {silence_weight}, cleaning {silence_clean_db} dB, "
+            f"{int((Wtr == 0).sum())} frames dropped, mean weight {float(Wtr.mean()):.3f}")
     Xva, Yva, Vva = assemble(dva)
     log(f"data: {len(Xtr)} training frames ({len(tr)} utterances, {len(dtr)} with augmentation), "
         f"{len(Xva)} validation frames, {time.time() - t0:.1f} s")
@@ -160,7 +221,12 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         for i in range(0, len(Xtr), batch):
             j = perm[i:i + batch]
             opt.zero_grad()
-            loss = torch.mean((model(Xtr[j]) - Ytr[j]) ** 2)
+            if weighted:
+                w = Wtr[j]
+                per = torch.mean((model(Xtr[j]) - Ytr[j]) ** 2, dim=1)
+                loss = torch.sum(w * per) / torch.clamp(torch.sum(w), min=1e-6)
+            else:
+                loss = torch.mean((model(Xtr[j]) - Ytr[j]) ** 2)
             loss.backward()
             opt.step()
         sched.step()
@@ -187,6 +253,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
             "input_kind": input_kind, "weight_decay": weight_decay,
             "speed_perturb": list(speed_perturb) if augment_data else [],
             "viseme_head": list(viseme_hidden), "targets": targets,
+            "silence_weight": silence_weight, "silence_clean_db": silence_clean_db,
             "viseme_val_accuracy": acc if viseme_hidden else None}
     return Network([m.weight.detach().double().numpy().T.copy() for m in lin],
                    [m.bias.detach().double().numpy().copy() for m in lin], mean, std,
