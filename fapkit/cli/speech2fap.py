@@ -35,22 +35,11 @@ def _open_audio(path):
     the stream will do (8-bit audio, channels mixed down, resampling)."""
     import warnings
 
-    import soundfile as sf
-
-    from ..errors import AudioWarning, DecodeError
+    from ..errors import AudioWarning
     from ..speech import audio
 
+    f = audio.open_audio(path)
     try:
-        f = sf.SoundFile(path)
-    except (sf.LibsndfileError, RuntimeError, TypeError) as exc:
-        raise DecodeError(f"not an audio file libsndfile can read ({exc}); expected WAV, FLAC, "
-                          "OGG or another libsndfile format", source=str(path)) from None
-    try:
-        if f.frames == 0:
-            raise DecodeError("audio holds no samples", source=str(path))
-        if f.subtype in ("PCM_S8", "PCM_U8", "ULAW", "ALAW"):
-            warnings.warn(f"{path}: {f.subtype} audio has 8-bit resolution; LPC features of "
-                          "quiet passages will be noisy", AudioWarning, stacklevel=3)
         rate = audio.check_rate(f.samplerate, source=str(path))
         if f.channels > 1:
             warnings.warn(f"{path}: {f.channels} channels mixed down to mono by averaging",

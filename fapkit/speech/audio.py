@@ -68,22 +68,37 @@ def load_audio(source, *, target_rate: int = TARGET_RATE) -> tuple:
         Several channels mixed to mono, 8-bit samples, an uncommon rate, resampling done,
         clipping found.
     """
+    name = _name(source)
+    with open_audio(source) as f:
+        rate = f.samplerate
+        data = f.read(dtype="float32", always_2d=True)
+    mono = mix_to_mono(data, source=name)
+    samples = check_samples(mono, source=name)
+    return resample(samples, rate, target_rate, source=name), target_rate
+
+
+def open_audio(source):
+    """Open an audio file for reading (block by block or whole): a ``soundfile.SoundFile``.
+
+    Raises DecodeError when libsndfile cannot read it or it holds no samples; warns
+    (AudioWarning) when the samples have only 8-bit resolution. The caller closes the file
+    (it is a context manager).
+    """
     import soundfile as sf
 
     name = _name(source)
     try:
-        with sf.SoundFile(source) as f:
-            rate, subtype = f.samplerate, f.subtype
-            data = f.read(dtype="float32", always_2d=True)
+        f = sf.SoundFile(source)
     except (sf.LibsndfileError, RuntimeError, TypeError) as exc:
         raise DecodeError(f"not an audio file libsndfile can read ({exc}); expected WAV, FLAC, "
                           "OGG or another libsndfile format", source=name) from None
-    if subtype in ("PCM_S8", "PCM_U8", "ULAW", "ALAW"):
-        warnings.warn(f"{name}: {subtype} audio has 8-bit resolution; LPC features of quiet "
-                      "passages will be noisy", AudioWarning, stacklevel=2)
-    mono = mix_to_mono(data, source=name)
-    samples = check_samples(mono, source=name)
-    return resample(samples, rate, target_rate, source=name), target_rate
+    if f.frames == 0:
+        f.close()
+        raise DecodeError("audio holds no samples", source=name)
+    if f.subtype in ("PCM_S8", "PCM_U8", "ULAW", "ALAW"):
+        warnings.warn(f"{name}: {f.subtype} audio has 8-bit resolution; LPC features of quiet "
+                      "passages will be noisy", AudioWarning, stacklevel=3)
+    return f
 
 
 def mix_to_mono(data, *, source="<audio>") -> np.ndarray:
