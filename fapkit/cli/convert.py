@@ -27,13 +27,17 @@ def register(sub) -> None:
                         "this bit rate (bit/s)")
     g.add_argument("--i-interval", type=positive(int), metavar="N",
                    help="an I-plane at least every N planes (default: only where needed)")
+    g.add_argument("--rdo", type=number(float, low=0), metavar="L",
+                   help="rate-distortion-optimised residuals: a P-plane residual may be one step "
+                        "nearer zero when that lowers error^2 + L * step^2 * bits (the error stays "
+                        "within 1.5 steps; e.g. 0.02; default: off, the plain quantiser)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     fmt = fio.registry.format_for_output(args.output, args.format)
     kw = {}
-    for name in ("fap_quant", "i_interval", "bitrate"):
+    for name in ("fap_quant", "i_interval", "bitrate", "rdo"):
         value = getattr(args, name)
         if value is not None:
             if fmt.name != "fba":

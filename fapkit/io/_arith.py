@@ -17,6 +17,8 @@ implementation written from the same page.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -410,6 +412,110 @@ def read_segment(buf, nbits, pos, models: Models, model_ids, out):
     """``decode_segment`` with the arrays of ``models``; returns (status, position)."""
     return decode_segment(buf, nbits, pos, models.freq, models.tree, models.total, models.base,
                           model_ids, out)
+
+
+# --------------------------------------------------------------------------- RDO
+# Status codes of rdo_residuals.
+RDO_OK = 0
+RDO_OVERFLOW = 1
+RDO_WIDEN = 2
+
+
+@njit(cache=True)
+def rdo_residuals(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_hi):
+    """Rate-distortion-optimised P-plane residuals of one I-plane period (spec D15).
+
+    For each P-plane and FAP, with ``d = x - prev`` (prev the previous reconstruction) and
+    ``q0 = q(d)`` the plain quantiser's residual, the candidates are q0 and, when q0 != 0,
+    ``a = q0 - sign(q0)`` (one step nearer zero); the one in the alphabet with the least
+    ``(d - q qstep)^2 + lam * R(q)`` is taken, ties to q0. ``R(q) = log2(total / f[q - lo])``
+    is the exact cost of the symbol in the FAP's adaptive P model as the arithmetic coder will
+    hold it at that point: every model starts from all-ones and is updated after each choice
+    exactly as ``_update`` does (halving included). The models of different FAPs never
+    interact, so each FAP's choices depend only on its own past.
+
+    Parameters
+    ----------
+    x : ndarray, int64 (T, k)
+        Values of the period's P-planes, FAPU.
+    start : ndarray, int64 (k,)
+        The I-plane's reconstruction, FAPU.
+    qstep : ndarray, int64 (k,)
+    lo, hi : ndarray, int64 (k,)
+        P alphabet of each FAP: residual q is coded as symbol ``q - lo``; ``lo <= 0 <= hi``.
+    lam : ndarray, float64 (k,)
+        Lagrange multiplier of each FAP, FAPU^2 per bit.
+    limit : int
+        The largest |residual| any P bound can carry.
+    sym, rec : ndarray, int64 (T, k)
+        Receive the chosen residuals (steps) and the reconstructions (FAPU).
+    need_lo, need_hi : ndarray, int64 (k,)
+        Updated in place: the most negative / positive q0 that fitted no candidate.
+
+    Returns
+    -------
+    (status, t) : (int, int)
+        ``RDO_OK`` and T; ``RDO_OVERFLOW`` and the first plane t whose q0 exceeds ``limit``
+        (the period must end before t; outputs are valid for planes < t); ``RDO_WIDEN`` and
+        T when some q0 and its neighbour nearer zero both fell outside the alphabet (that FAP
+        was clipped in this run, which the caller must discard and redo with wider bounds).
+    """
+    n_t, k = x.shape
+    base = np.zeros(k + 1, np.int64)
+    for c in range(k):
+        base[c + 1] = base[c] + hi[c] - lo[c] + 1
+    freq = np.ones(base[k], np.int64)
+    total = np.empty(k, np.int64)
+    for c in range(k):
+        total[c] = hi[c] - lo[c] + 1
+    prev = start.copy()
+    status = RDO_OK
+    for t in range(n_t):
+        for c in range(k):
+            qs = qstep[c]
+            d = x[t, c] - prev[c]
+            q0 = (2 * abs(d) + qs) // (2 * qs)          # q(d), round half away from zero
+            if d < 0:
+                q0 = -q0
+            if abs(q0) > limit:
+                return RDO_OVERFLOW, t
+            s = q0
+            if q0 != 0:
+                a = q0 - 1 if q0 > 0 else q0 + 1
+                if lo[c] <= q0 <= hi[c]:
+                    # J(a) < J(q0)  <=>  (e_a^2 - e_0^2) < lam * log2(f[a] / f[q0])
+                    b = base[c] - lo[c]
+                    e0 = d - q0 * qs
+                    ea = d - a * qs
+                    gain = lam[c] * (math.log2(freq[b + a]) - math.log2(freq[b + q0]))
+                    if ea * ea - e0 * e0 < gain:
+                        s = a
+                elif lo[c] <= a <= hi[c]:
+                    s = a
+                else:
+                    status = RDO_WIDEN
+                    if q0 > 0:
+                        need_hi[c] = max(need_hi[c], q0)
+                        s = hi[c]
+                    else:
+                        need_lo[c] = min(need_lo[c], q0)
+                        s = lo[c]
+            # the model update of the arithmetic coder (_update)
+            b = base[c]
+            n = base[c + 1] - b
+            if total[c] >= MAX_TOTAL:
+                tt = 0
+                for i in range(n):
+                    f = (freq[b + i] + 1) // 2
+                    freq[b + i] = f
+                    tt += f
+                total[c] = tt
+            freq[b + s - lo[c]] += 1
+            total[c] += 1
+            prev[c] += s * qs
+            sym[t, c] = s
+            rec[t, c] = prev[c]
+    return status, n_t
 
 
 # --------------------------------------------------------------------------- writer

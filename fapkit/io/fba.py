@@ -153,6 +153,15 @@ def rate_value(frame_rate: int, seconds: int, offset: int) -> float:
     return rate * 1000 / 1001 if offset else rate
 
 
+def _alphabet(fq, b_min, b_max):
+    """Alphabet bounds ``(lo, hi)`` in steps from bounds in steps (profile "Quantisation and
+    alphabets"): ``lo = -((-min) // fap_quant)``, ``hi = max // fap_quant``; the bounds
+    themselves when fap_quant is 0. int64 arrays."""
+    if fq == 0:
+        return b_min, b_max
+    return -((-b_min) // fq), b_max // fq
+
+
 # --------------------------------------------------------------------------- period layout
 class _Period:
     """What an I-plane sets up for itself and the P-planes after it: fap_quant, mask,
@@ -169,14 +178,8 @@ class _Period:
         self.exp = bool(mask[1])
         c = self.cols
         self.qstep = (_QP[c] * fq) if fq else np.ones(len(c), np.int64)
-
-        def lo(b):
-            return b if fq == 0 else -((-b) // fq)
-
-        def hi(b):
-            return b if fq == 0 else b // fq
-        self.lo_i, self.hi_i = lo(i_min[c]), hi(i_max[c])
-        self.lo_p, self.hi_p = lo(p_min[c]), hi(p_max[c])
+        self.lo_i, self.hi_i = _alphabet(fq, i_min[c], i_max[c])
+        self.lo_p, self.hi_p = _alphabet(fq, p_min[c], p_max[c])
         self.hl_levels = _hl_levels(fq)
         self.hl_qstep = fq if fq else 1
         sizes = np.ones(_N_MODELS, np.int64)
@@ -322,11 +325,16 @@ class FbaEncoder(OutputWriter):
         Frame-number gaps as skip_frames, or (baseline) filled with held frames.
     buffer_frames : int
         Frames per block.
+    rdo : float >= 0 or None
+        Rate-distortion-optimised quantisation of the low-level P-plane residuals
+        (spec/fba-bitstream.md D15): each residual may be one step nearer zero than the
+        plain quantiser's when that lowers ``error^2 + rdo * qstep^2 * bits``; the error then
+        stays within 1.5 steps. None (default): the plain quantiser. Needs fap_quant >= 1.
     """
 
     def __init__(self, fileobj, fps, fap_quant=1, i_interval=None, time_code=False,
                  suggested_gender=0, bounds="tight", gaps="skip", buffer_frames=1500,
-                 keep_reconstruction=False):
+                 keep_reconstruction=False, rdo=None):
         if fap_quant is None:
             fap_quant = 1
         if isinstance(fap_quant, bool) or not isinstance(fap_quant, (int, np.integer)) \
@@ -341,6 +349,13 @@ class FbaEncoder(OutputWriter):
             raise EncodeError(f"bounds must be 'tight' or 'max', got {bounds!r}")
         if gaps not in ("skip", "hold"):
             raise EncodeError(f"gaps must be 'skip' or 'hold', got {gaps!r}")
+        if rdo is not None:
+            if isinstance(rdo, bool) or not isinstance(rdo, (int, float, np.integer, np.floating)) \
+                    or not (rdo >= 0 and math.isfinite(rdo)):
+                raise EncodeError(f"rdo must be a finite number >= 0 or None, got {rdo!r}")
+            if fap_quant == 0:
+                raise EncodeError("rdo trades error for bits, but fap_quant 0 is lossless: "
+                                  "use fap_quant >= 1 with rdo")
         self._f = fileobj
         self.fq = int(fap_quant)
         self.i_interval = int(i_interval) if i_interval is not None else None
@@ -348,6 +363,10 @@ class FbaEncoder(OutputWriter):
         self.gender = int(suggested_gender)
         self.bounds = bounds
         self.gaps = gaps
+        self.rdo = None if rdo is None else float(rdo)
+        #: Analysis only (tools/bench_codec.py --floor): four bools that replace the choice of
+        #: which new-bound flags to send; a sent flag still sends the tightest bounds.
+        self._force_sends = None
         self.buffer_frames = max(1, int(buffer_frames))
         self.rate = rate_fields(fps)
         #: The frame rate a decoder will compute (equals fps up to the 1000/1001 rounding).
@@ -540,10 +559,15 @@ class FbaEncoder(OutputWriter):
             qps.append(qd)
             j += 1
         rec = np.stack(recs)
+        q_p = np.stack(qps) if qps else np.zeros((0, len(cols)), np.int64)
+        bounds_sends = None
+        if self.rdo is not None and len(q_p) and len(cols):
+            q_p, rec_p, bounds_sends = self._rdo_period(cols, qs, q_i, vals[i + 1:j, cols], q_p, limit)
+            j = i + 1 + len(q_p)
+            rec = np.concatenate([rec[:1], rec_p])
         if len(cols) and np.abs(rec).max() > np.iinfo(np.int32).max:
             raise FapRangeError(f"frames {fn[i]}..{fn[j - 1]}: a reconstructed value leaves the "
                                 "int32 range")
-        q_p = np.stack(qps) if qps else np.zeros((0, len(cols)), np.int64)
 
         # High-level fields (viseme segment, expression segment).
         hl = {}
@@ -558,7 +582,9 @@ class FbaEncoder(OutputWriter):
                 prevrec = r
             hl[fields[0].fap] = (syms, recvals)
 
-        *bounds, sends = self._choose_bounds(cols, q_i, q_p)
+        if bounds_sends is None:
+            bounds_sends = self._choose_bounds(cols, q_i, q_p)
+        *bounds, sends = bounds_sends
         period = _Period(fq, m_row.copy(), *bounds)
         self._write_planes(fn, mask, vis, exp, i, j, period, q_i, q_p, hl, bounds, sends)
         if self._keep:
@@ -566,6 +592,54 @@ class FbaEncoder(OutputWriter):
                                         hl.get(1, (None, None))[1], hl.get(2, (None, None))[1],
                                         vis[i:j], exp[i:j]))
         return j
+
+    def _rdo_period(self, cols, qs, q_i, x, q_p, limit):
+        """RDO residuals of one period's P-planes (spec/fba-bitstream.md D15).
+
+        ``x`` int64 (T, k): the P-planes' values (FAPU); ``q_p`` int64 (T, k): the plain
+        quantiser's residuals. Returns the residuals (T', k) and reconstructions (T', k) of
+        the first T' <= T P-planes (fewer when an RDO residual would exceed ``limit``: the
+        next I-plane then starts there) and the bounds as ``_choose_bounds`` gives them.
+
+        The models the costs come from depend on the P bounds, which are chosen from the
+        residuals: a run starts from the bounds of ``q_p``; a run that needed a residual
+        outside them is redone with them widened; a run that fits is redone (at most twice)
+        with the bounds of its own residuals when those differ (e.g. tighter, since RDO
+        turns residuals into 0). The last run that fits is kept, with the bounds it ran with.
+        """
+        fq = self.fq
+        k = len(cols)
+        lam = self.rdo * qs.astype(np.float64) ** 2
+        start = q_i * qs
+        need_lo = np.zeros(k, np.int64)
+        need_hi = np.zeros(k, np.int64)
+        ref = q_p             # the residuals the next run's bounds are chosen for
+        n_t = len(x)
+        refined = 0
+        while True:
+            chosen = self._choose_bounds(cols, q_i, ref, (need_lo, need_hi))
+            lo, hi = _alphabet(fq, chosen[3][cols], chosen[2][cols])
+            sym = np.empty((n_t, k), np.int64)
+            rec = np.empty((n_t, k), np.int64)
+            status, t = _arith.rdo_residuals(np.ascontiguousarray(x[:n_t]), start, qs, lo, hi, lam,
+                                             limit, sym, rec, need_lo, need_hi)
+            if status == _arith.RDO_OVERFLOW:
+                # A residual no bound carries: the period ends before plane t.
+                n_t = t
+                ref = ref[:t]
+                if n_t == 0:
+                    empty = np.zeros((0, k), np.int64)
+                    return empty, empty, self._choose_bounds(cols, q_i, empty)
+                continue
+            if status == _arith.RDO_WIDEN:
+                continue
+            own = self._choose_bounds(cols, q_i, sym)
+            if refined == 2 or all(np.array_equal(a, b) for a, b in zip(own[:4], chosen[:4])):
+                return sym, rec, chosen
+            refined += 1
+            ref = sym
+            need_lo[:] = 0
+            need_hi[:] = 0
 
     @property
     def _hl_layout(self):
@@ -576,8 +650,11 @@ class FbaEncoder(OutputWriter):
             p = self._hlp = _Period(self.fq, np.zeros(_NF, bool), z, z, z, z)
         return p
 
-    def _choose_bounds(self, cols, q_i, q_p):
-        """The four bound arrays (68,) int64 in steps, and which of them are sent."""
+    def _choose_bounds(self, cols, q_i, q_p, p_need=None):
+        """The four bound arrays (68,) int64 in steps, and which of them are sent.
+
+        ``p_need``: optional ``(lo, hi)`` int64 (k,) residuals (steps) the P bounds must
+        carry besides those of ``q_p`` (used by the RDO runs)."""
         fq = self.fq
         eff = fq if fq else 1
         i_max, i_min = _DEF_I_MAX.copy(), _DEF_I_MIN.copy()
@@ -603,8 +680,12 @@ class FbaEncoder(OutputWriter):
                      _ceil_div(np.maximum(-q_p.min(axis=0), 0) * eff, _DELTA)]
         else:
             need += [np.zeros(k, np.int64), np.zeros(k, np.int64)]
+        if p_need is not None:
+            need[2] = np.maximum(need[2], _ceil_div(np.maximum(p_need[1], 0) * eff, _DELTA))
+            need[3] = np.maximum(need[3], _ceil_div(np.maximum(-p_need[0], 0) * eff, _DELTA))
         dflt += [_DEF_P_MAX[cols] // _DELTA, -_DEF_P_MIN[cols] // _DELTA]
         send = [False] * 4
+        force = self._force_sends
         for a, b, cost_fn in ((0, 1, lambda n: np.log2(n)), (2, 3, lambda n: _lg2_rising(n, m_p))):
             best = None
             for sa in (False, True):
@@ -613,11 +694,15 @@ class FbaEncoder(OutputWriter):
                         continue
                     if a == 2 and m_p == 0 and (sa or sb):
                         continue
+                    if force is not None and (sa, sb) != (force[a], force[b]):
+                        continue
                     ma = need[a] if sa else dflt[a]
                     mb = need[b] if sb else dflt[b]
                     c = float(np.sum(cost_fn(alph(ma, mb)))) + flag_cost * (sa + sb)
                     if best is None or c < best[0] - 1e-9:
                         best = (c, sa, sb)
+            if best is None:
+                raise EncodeError(f"the forced new-bound flags {force} cannot carry these values")
             send[a], send[b] = best[1], best[2]
         out = [i_max, i_min, p_max, p_min]
         for t in range(4):
@@ -773,10 +858,10 @@ def _empirical_entropy_bits(q_p: np.ndarray) -> float:
 
 # --------------------------------------------------------------------------- encode API
 def _encode_with(seq, out, fap_quant, i_interval, time_code, suggested_gender, bounds, gaps,
-                 keep=False):
+                 rdo=None, keep=False):
     enc = FbaEncoder(out, seq.fps, fap_quant=fap_quant, i_interval=i_interval, time_code=time_code,
                      suggested_gender=suggested_gender, bounds=bounds, gaps=gaps,
-                     buffer_frames=max(len(seq), 1), keep_reconstruction=keep)
+                     buffer_frames=max(len(seq), 1), keep_reconstruction=keep, rdo=rdo)
     enc.write_sequence(seq)
     enc.close()
     return enc
@@ -822,7 +907,7 @@ def _resolve_quant(seq, fap_quant, bitrate, kw):
 
 
 def encode_fba(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None, time_code=False,
-               suggested_gender=0, bounds="tight", gaps="skip") -> bytes:
+               suggested_gender=0, bounds="tight", gaps="skip", rdo=None) -> bytes:
     """Encode a sequence as an FBA bitstream.
 
     Parameters
@@ -835,8 +920,9 @@ def encode_fba(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None, 
         An I-plane at least every this many coded planes.
     bitrate : float, optional
         Target bit/s: picks the smallest fap_quant 1..31 that meets it (instead of fap_quant).
-    time_code, suggested_gender, bounds, gaps
-        See ``FbaEncoder``.
+    time_code, suggested_gender, bounds, gaps, rdo
+        See ``FbaEncoder``. ``rdo`` (rate-distortion-optimised residuals, spec D15) also
+        applies while ``bitrate`` searches for fap_quant.
 
     Returns
     -------
@@ -848,7 +934,7 @@ def encode_fba(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None, 
         A value no bound can carry (names FAP, frame and value); nothing is clipped.
     """
     kw = dict(i_interval=i_interval, time_code=time_code, suggested_gender=suggested_gender,
-              bounds=bounds, gaps=gaps)
+              bounds=bounds, gaps=gaps, rdo=rdo)
     fq = _resolve_quant(seq, fap_quant, bitrate, kw)
     out = io.BytesIO()
     _encode_with(seq, out, fq, **kw)
@@ -863,7 +949,7 @@ def write_fba(seq: FapSequence, path_or_file, **kw) -> None:
 
 
 def reconstruct(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None, time_code=False,
-                suggested_gender=0, bounds="tight", gaps="skip") -> FapSequence:
+                suggested_gender=0, bounds="tight", gaps="skip", rdo=None) -> FapSequence:
     """What a decoder reconstructs from ``encode_fba(seq, same arguments)``.
 
     Computed by the encoder's own quantiser and predictor (not by decoding), so comparing
@@ -871,7 +957,7 @@ def reconstruct(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None,
     Values int32 (n, 68) FAPU; fps is the rate the bitstream carries.
     """
     kw = dict(i_interval=i_interval, time_code=time_code, suggested_gender=suggested_gender,
-              bounds=bounds, gaps=gaps)
+              bounds=bounds, gaps=gaps, rdo=rdo)
     fq = _resolve_quant(seq, fap_quant, bitrate, kw)
     enc = _encode_with(seq, io.BytesIO(), fq, keep=True, **kw)
     parts = []

@@ -4,6 +4,8 @@ The reference below is written straight from spec/fba-bitstream.md ("The arithme
 with lists of bits and lists of frequencies and none of the compiled code's structure, so the
 two implementations check each other bit for bit.
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -329,3 +331,127 @@ def test_bitwriter_truncate_and_take_bytes():
     assert w.pos == 8 and w.getvalue() == bytes([0b10111111])
     w.next_start_code_stuffing()
     assert w.getvalue() == bytes([0b10111111, 0b01111111])
+
+
+# --------------------------------------------------------------------------- RDO
+def ref_rdo(x, start, qstep, lo, hi, lam, limit):
+    """spec/fba-bitstream.md D15 with lists and RefModel: returns (status, t, sym, rec,
+    need_lo, need_hi) as rdo_residuals does."""
+    T, k = len(x), len(start)
+    models = [RefModel(hi[c] - lo[c] + 1) for c in range(k)]
+    prev = [int(v) for v in start]
+    sym = [[0] * k for _ in range(T)]
+    rec = [[0] * k for _ in range(T)]
+    need_lo, need_hi = [0] * k, [0] * k
+    status = A.RDO_OK
+    for t in range(T):
+        for c in range(k):
+            qs = int(qstep[c])
+            d = int(x[t][c]) - prev[c]
+            q0 = (1 if d >= 0 else -1) * int(math.floor(abs(d) / qs + 0.5))
+            if abs(q0) > limit:
+                return A.RDO_OVERFLOW, t, sym, rec, need_lo, need_hi
+            cands = [q0] + ([q0 - (1 if q0 > 0 else -1)] if q0 != 0 else [])
+            ok = [q for q in cands if lo[c] <= q <= hi[c]]
+            if not ok:
+                status = A.RDO_WIDEN
+                if q0 > 0:
+                    need_hi[c] = max(need_hi[c], q0)
+                else:
+                    need_lo[c] = min(need_lo[c], q0)
+                s = min(max(q0, lo[c]), hi[c])
+            else:
+                # J(q) = (d - q qs)^2 + lam log2(total / f[q]); J(a) < J(q0) compared as
+                # (e_a^2 - e_0^2) < lam (log2 f[a] - log2 f[q0]), so that exact ties (which
+                # do occur: integer errors, power-of-two frequency ratios) go to q0 as in
+                # the compiled code rather than by the rounding of two sums
+                f = models[c].f
+                s = q0
+                if len(ok) == 2:
+                    a = ok[1]
+                    dd = (d - a * qs) ** 2 - (d - q0 * qs) ** 2
+                    if dd < lam[c] * (math.log2(f[a - lo[c]]) - math.log2(f[q0 - lo[c]])):
+                        s = a
+                elif ok[0] != q0:
+                    s = ok[0]
+            models[c].update(s - lo[c])
+            prev[c] += s * qs
+            sym[t][c] = s
+            rec[t][c] = prev[c]
+    return status, T, sym, rec, need_lo, need_hi
+
+
+def compiled_rdo(x, start, qstep, lo, hi, lam, limit):
+    x = np.asarray(x, np.int64)
+    sym = np.zeros(x.shape, np.int64)
+    rec = np.zeros(x.shape, np.int64)
+    need_lo = np.zeros(len(start), np.int64)
+    need_hi = np.zeros(len(start), np.int64)
+    status, t = A.rdo_residuals(x, np.asarray(start, np.int64), np.asarray(qstep, np.int64),
+                                np.asarray(lo, np.int64), np.asarray(hi, np.int64),
+                                np.asarray(lam, np.float64), limit, sym, rec, need_lo, need_hi)
+    return status, t, sym.tolist(), rec.tolist(), need_lo.tolist(), need_hi.tolist()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rdo_residuals_match_reference(seed):
+    rng = np.random.default_rng(200 + seed)
+    k, T = 6, 300
+    qstep = rng.integers(1, 40, k)
+    hi = rng.integers(3, 30, k)
+    lo = -rng.integers(3, 30, k)
+    lam = rng.choice([0.0, 0.01, 0.1, 0.5, 3.0], k) * qstep ** 2
+    walk = np.cumsum(rng.normal(0, 1, (T, k)) * qstep * 0.8, axis=0)
+    half = np.maximum(qstep // 2, 1)
+    # a third of the values on the half-step grid, where residuals can tie
+    x = np.where(rng.random((T, k)) < 0.3, np.rint(walk / half) * half, np.rint(walk)).astype(np.int64)
+    start = np.rint(x[0] / qstep).astype(np.int64) * qstep
+    got = compiled_rdo(x, start, qstep, lo, hi, lam, 1000)
+    assert got == ref_rdo(x.tolist(), start, qstep, lo, hi, lam, 1000)
+    assert got[0] == A.RDO_OK
+    sym = np.array(got[2])
+    err = np.abs(x - np.array(got[3]))
+    assert (err <= qstep // 2 + qstep).all()
+    assert (sym >= lo).all() and (sym <= hi).all()
+
+
+def test_rdo_residuals_with_halving():
+    # A 3-symbol model coding 17000 symbols: its total reaches 16383 and is halved; the
+    # costs after that come from the halved frequencies.
+    rng = np.random.default_rng(3)
+    T = 17000
+    x = np.rint(np.cumsum(rng.choice([-6, 0, 0, 0, 5, 6], T))[:, None]).astype(np.int64)
+    x = np.clip(x, -50, 50)
+    args = (x, [0], [10], [-1], [1], [0.3 * 100], 1000)
+    got = compiled_rdo(*args)
+    ref = ref_rdo(x.tolist(), *args[1:])
+    assert got[0] == ref[0] == A.RDO_OK
+    assert got == ref
+
+
+def test_rdo_residuals_lambda_zero_is_the_plain_quantiser():
+    rng = np.random.default_rng(9)
+    x = rng.integers(-400, 400, (50, 4))
+    qstep = np.array([8, 10, 16, 3])
+    got = compiled_rdo(x, [0, 0, 0, 0], qstep, [-500] * 4, [500] * 4, [0.0] * 4, 1000)
+    assert got[0] == A.RDO_OK
+    prev = np.zeros(4, np.int64)
+    for t in range(50):
+        d = x[t] - prev
+        q = np.sign(d) * ((2 * np.abs(d) + qstep) // (2 * qstep))
+        assert got[2][t] == q.tolist()
+        prev = prev + q * qstep
+
+
+def test_rdo_residuals_overflow_and_widen():
+    # overflow: the first plane whose nearest residual exceeds the limit
+    x = [[0], [5], [100]]
+    got = compiled_rdo(x, [0], [1], [-200], [200], [0.0], 50)
+    assert got[:2] == (A.RDO_OVERFLOW, 2)
+    # widen: q0 = 3 and its neighbour 2 both outside the alphabet -2..1 (1 is taken in this
+    # run, which the caller discards), later q0 = -7 and -6 too: the needs are 3 and -7
+    got = compiled_rdo([[3], [0], [-7]], [0], [1], [-2], [1], [0.0], 50)
+    assert got[0] == A.RDO_WIDEN and got[4:] == ([-7], [3])
+    # q0 = 2 outside, its neighbour 1 inside: taken without widening
+    got = compiled_rdo([[2]], [0], [1], [-2], [1], [0.0], 50)
+    assert got[0] == A.RDO_OK and got[2] == [[1]]

@@ -1,5 +1,6 @@
 """The binary FBA bitstream (fapkit/io/fba.py): fixtures, round trips, errors, fuzz."""
 import io
+import math
 import warnings
 
 import numpy as np
@@ -651,3 +652,207 @@ def test_empty_stream_warns_that_its_frame_rate_is_lost():
         data = fba.encode_fba(FapSequence.empty(30))
     with pytest.warns(FormatWarning, match="no frame rate in the stream"):
         assert fba.decode_fba(data).fps == 25
+
+
+# --------------------------------------------------------------------------- RDO (spec D15)
+def low_level_errors_ok(seq, dec, fq):
+    """D15's guarantees on the masked low-level values: multiples of qstep, within
+    (1860 // fq) steps, at most qstep // 2 + qstep from the input."""
+    qstep = (QP * fq).astype(np.int64)
+    m = seq.mask.copy()
+    m[:, :2] = False
+    rec = dec.values.astype(np.int64)
+    qs = np.broadcast_to(qstep, rec.shape)
+    assert (rec[m] % qs[m] == 0).all()
+    assert (np.abs(rec[m]) <= (spec.MAX_BOUND_STEPS // fq) * qs[m]).all()
+    err = np.abs(rec - seq.values)
+    assert (err[m] <= qs[m] // 2 + qs[m]).all()
+    return err[m]
+
+
+@pytest.mark.parametrize("fq", [1, 2, 5, 8, 17, 31])
+@pytest.mark.parametrize("rdo", [0.0, 0.05, 0.3, 3.0])
+def test_rdo_round_trip_equals_reconstruction(fq, rdo):
+    rng = np.random.default_rng(1000 + fq)
+    seq = random_sequence(rng, 60, fq, hl=fq % 3 != 1, gaps=fq % 2 == 0)
+    kw = dict(fap_quant=fq, rdo=rdo, i_interval=[None, 7][fq % 2])
+    data = fba.encode_fba(seq, **kw)
+    dec = fba.decode_fba(data)
+    assert dec == fba.reconstruct(seq, **kw)
+    assert np.array_equal(dec.frame_numbers, seq.frame_numbers)
+    assert np.array_equal(dec.mask, seq.mask)
+    low_level_errors_ok(seq, dec, fq)
+    # the high-level fields are coded as without rdo
+    plain = fba.reconstruct(seq, fap_quant=fq, i_interval=kw["i_interval"])
+    assert np.array_equal(dec.viseme, plain.viseme) and np.array_equal(dec.expression, plain.expression)
+
+
+@pytest.mark.parametrize("fq", [1, 3, 8, 31])
+def test_rdo_zero_is_byte_identical_to_plain(fq):
+    rng = np.random.default_rng(40 + fq)
+    for seq in (random_sequence(rng, 80, fq), random_sequence(rng, 50, fq, mask_changes=False)):
+        for kw in (dict(), dict(i_interval=5), dict(bounds="max", gaps="hold")):
+            assert fba.encode_fba(seq, fap_quant=fq, rdo=0, **kw) == fba.encode_fba(seq, fap_quant=fq, **kw)
+
+
+def test_rdo_reconstruction_by_formula():
+    # Independent of the encoder: bounds="max" fixes every P alphabet at -620..620 steps
+    # (fap_quant 3), one I-plane, then per FAP the choice of D15 from a model of
+    # frequencies that starts at all ones and counts every chosen residual.
+    rng = np.random.default_rng(6)
+    n, fq, lam = 50, 3, 0.4
+    vals = np.cumsum(rng.normal(0, 8, (n, 68)), axis=0).astype(np.int64)
+    vals[:, ::5] = (vals[:, ::5] // 6) * 6          # some values on the half-step grid
+    seq = FapSequence.from_arrays(vals, 25)
+    qstep = (QP * fq).astype(np.int64)
+    hi = spec.MAX_BOUND_STEPS // fq
+    expect = np.zeros((n, 68), np.int64)
+    for c in range(2, 68):
+        qs = int(qstep[c])
+        f = [1] * (2 * hi + 1)
+
+        def q(x):
+            return (1 if x >= 0 else -1) * ((2 * abs(x) + qs) // (2 * qs))
+        expect[0, c] = q(int(vals[0, c])) * qs
+        for t in range(1, n):
+            d = int(vals[t, c]) - int(expect[t - 1, c])
+            q0 = q(d)
+            k = q0
+            if q0:
+                a = q0 - (1 if q0 > 0 else -1)
+                gain = lam * qs * qs * (math.log2(f[a + hi]) - math.log2(f[q0 + hi]))
+                if (d - a * qs) ** 2 - (d - q0 * qs) ** 2 < gain:
+                    k = a
+            f[k + hi] += 1
+            expect[t, c] = expect[t - 1, c] + k * qs
+    dec = fba.decode_fba(fba.encode_fba(seq, fap_quant=fq, rdo=lam, bounds="max"))
+    assert np.array_equal(dec.values, expect)
+    assert not np.array_equal(expect, fba.reconstruct(seq, fap_quant=fq, bounds="max").values)
+
+
+def test_rdo_residual_beyond_the_bounds_starts_an_i_plane():
+    # fap_quant 31: at most 60 steps (of 124 MNS for open_jaw) in a residual. The plain
+    # quantiser follows -59.4 steps up to -59 and then needs +60 to reach 0.6 steps; RDO
+    # stays at -60 (a rare +1 costs more than the error) and would need +61: an I-plane.
+    qs = int(QP[2]) * 31
+    jaw = [-60 * qs] * 6 + [int(-59.4 * qs), int(0.6 * qs), int(0.6 * qs)]
+    seq = FapSequence.from_tracks({"open_jaw": jaw}, 25)
+    plain = fba.encode_fba(seq, fap_quant=31)
+    rdo = fba.encode_fba(seq, fap_quant=31, rdo=1.0)
+    assert fba.stream_info(io.BytesIO(plain))["i_planes"] == 1
+    assert fba.stream_info(io.BytesIO(rdo))["i_planes"] == 2
+    dec = fba.decode_fba(rdo)
+    assert dec == fba.reconstruct(seq, fap_quant=31, rdo=1.0)
+    assert dec.values[:, 2].tolist() == [-60 * qs] * 7 + [qs, qs]   # the new I-plane: q(0.6) = 1
+    low_level_errors_ok(seq, dec, 31)
+
+
+def test_rdo_streaming_encoder_and_bitrate():
+    rng = np.random.default_rng(12)
+    seq = random_sequence(rng, 90, 4, full_range=False)
+    top = (QP * 1500).astype(np.int64)   # values every fap_quant carries (bitrate tries several)
+    seq = FapSequence(seq.fps, seq.frame_numbers, seq.mask, np.clip(seq.values, -top, top),
+                      seq.viseme, seq.expression)
+    buf = io.BytesIO()
+    with fba.FbaEncoder(buf, seq.fps, fap_quant=4, buffer_frames=30, rdo=0.2) as enc:
+        for fr in seq:
+            enc.write_frame(fr)
+    got = fba.decode_fba(buf.getvalue())
+    # every block of 30 frames starts with an I-plane, so it is coded as a sequence of its own
+    assert got == FapSequence.concatenate(
+        [fba.reconstruct(seq[a:a + 30], fap_quant=4, rdo=0.2) for a in (0, 30, 60)])
+    low_level_errors_ok(seq, got, 4)
+    target = len(fba.encode_fba(seq, fap_quant=6, rdo=0.2)) * 8 / seq.duration + 1
+    data = fba.encode_fba(seq, bitrate=target, rdo=0.2)
+    assert fba.stream_info(io.BytesIO(data))["bit_rate"] <= target
+    assert fba.decode_fba(data) == fba.reconstruct(seq, bitrate=target, rdo=0.2)
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), "0.1", True])
+def test_rdo_argument_errors(bad):
+    seq = fixture_seq()
+    with pytest.raises(EncodeError, match="rdo must be a finite number >= 0"):
+        fba.encode_fba(seq, rdo=bad)
+
+
+def test_rdo_refuses_lossless_mode():
+    with pytest.raises(EncodeError, match="fap_quant 0 is lossless"):
+        fba.encode_fba(fixture_seq(), fap_quant=0, rdo=0.1)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 32 - 1), st.integers(1, 31), st.sampled_from([0.0, 0.01, 0.1, 0.5, 2.0]),
+       st.booleans())
+def test_rdo_property_decode_equals_reconstruction(seed, fq, rdo, tight):
+    rng = np.random.default_rng(seed)
+    seq = random_sequence(rng, 25, fq, full_range=bool(seed % 2))
+    kw = dict(fap_quant=fq, rdo=rdo, bounds="tight" if tight else "max")
+    dec = fba.decode_fba(fba.encode_fba(seq, **kw))
+    assert dec == fba.reconstruct(seq, **kw)
+    low_level_errors_ok(seq, dec, fq)
+
+
+def test_convert_rdo_option(tmp_path, capsys):
+    from fapkit.cli.main import main
+    rng = np.random.default_rng(2)
+    src = tmp_path / "in.fap"
+    fapkit.write(FapSequence.from_arrays(np.cumsum(rng.normal(0, 30, (40, 68)), axis=0), 25), src)
+    seq = fapkit.read(src)
+    out = tmp_path / "out.fba"
+    assert main(["convert", str(src), str(out), "--fap-quant", "4", "--rdo", "0.1"]) == 0
+    assert fapkit.read(out) == fba.reconstruct(seq, fap_quant=4, rdo=0.1)
+    with pytest.raises(SystemExit):
+        main(["convert", str(src), str(tmp_path / "x.fba"), "--rdo", "-1"])
+    assert "argument --rdo: expected a number >= 0, got '-1'" in capsys.readouterr().err
+
+
+def test_rdo_run_that_needs_wider_bounds_is_redone(monkeypatch):
+    # With the bounds of the plain residuals no run needs wider ones (an RDO residual is
+    # at most one step beyond the plain one, and then its neighbour nearer zero fits), so
+    # the first run of each encode is made to see a one-symbol alphabet: it must report the
+    # residuals that did not fit, and the encoder must redo the period with bounds that
+    # carry them.
+    rng = np.random.default_rng(13)
+    seq = FapSequence.from_arrays(np.cumsum(rng.normal(0, 40, (40, 68)), axis=0), 25)
+    real = fba._arith.rdo_residuals
+    runs = []
+
+    def narrow_first(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_hi):
+        if not runs:
+            lo, hi = np.zeros_like(lo), np.zeros_like(hi)
+        elif len(runs) == 1:   # the redone run carries what the first one needed
+            assert (hi >= runs[0][2]).all() and (lo <= runs[0][1]).all()
+        out = real(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_hi)
+        runs.append((out[0], need_lo.copy(), need_hi.copy()))
+        return out
+    monkeypatch.setattr(fba._arith, "rdo_residuals", narrow_first)
+    data = fba.encode_fba(seq, fap_quant=2, rdo=0.1)
+    assert runs[0][0] == fba._arith.RDO_WIDEN and runs[-1][0] == fba._arith.RDO_OK
+    assert len(runs) >= 2
+    runs.clear()
+    rec = fba.reconstruct(seq, fap_quant=2, rdo=0.1)   # the same path again
+    dec = fba.decode_fba(data)
+    assert dec == rec
+    low_level_errors_ok(seq, dec, 2)
+
+
+def test_forced_bound_flags_for_the_floor_analysis():
+    # tools/bench_codec.py --floor replaces the choice of new-bound flags; the stream still
+    # decodes to the same values, and flags that cannot carry the values are refused.
+    rng = np.random.default_rng(14)
+    walk = random_sequence(rng, 30, 2, mask_changes=False, full_range=False)
+    small = FapSequence.from_tracks({"open_jaw": [0, 8, 12, 4], "raise_b_midlip": [5, 0, -9, 3]}, 25)
+    for seq, sends in ((walk, (True, True, True, True)), (small, (False, False, False, False)),
+                       (small, (False, True, True, False))):
+        buf = io.BytesIO()
+        enc = fba.FbaEncoder(buf, seq.fps, fap_quant=2, buffer_frames=len(seq))
+        enc._force_sends = sends
+        enc.write_sequence(seq)
+        enc.close()
+        assert fba.decode_fba(buf.getvalue()) == fba.reconstruct(seq, fap_quant=2)
+    big = FapSequence.from_tracks({"open_jaw": [0, 1800 * 4]}, 25)   # P residual beyond +-360 steps
+    enc = fba.FbaEncoder(io.BytesIO(), 25, fap_quant=1)
+    enc._force_sends = (False, False, False, False)
+    with pytest.raises(EncodeError, match=r"the forced new-bound flags \(False, False, False, False\) "
+                                          "cannot carry these values"):
+        enc.write_sequence(big)
