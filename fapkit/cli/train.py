@@ -6,8 +6,10 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train", help="train the speech-to-FAP network (torch; extra 'train')",
         description="Train the 20-15-5 speech-to-FAP network by backpropagation on a corpus "
-                    "made by tools/make_speech_corpus.py (audio + phone-derived FAP targets). "
-                    "Seeded and reproducible. Needs torch: pip install 'fapkit[train]'.")
+                    "made by tools/make_speech_corpus.py (audio + phone-derived FAP targets); "
+                    "split 'train' trains, split 'val' picks the best epoch ('test' for a corpus "
+                    "without 'val', with a note). Seeded and reproducible. Needs torch: "
+                    "pip install 'fapkit[train]'.")
     p.add_argument("corpus", help="corpus directory (with corpus.json)")
     p.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
     p.add_argument("--epochs", type=int, default=40)

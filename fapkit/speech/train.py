@@ -4,7 +4,10 @@ Backpropagation (Adam on the mean squared error) of the 20-15-5 tanh network on 
 normalised to [-1, 1] and halved (section 4). Seeded and single-threaded, so a run with the
 same corpus, seed and settings gives the same weights. The corpus is made by
 ``tools/make_speech_corpus.py`` (see corpus.py); utterances with split ``train`` train, split
-``test`` (held-out sentences of the training voices) picks the best epoch.
+``val`` (held-out sentences of the training voices, not the reported ``test`` ones) picks the
+best epoch (``selection_entries``). A corpus made before the ``val`` split has none; it then
+selects on ``test`` as fapkit did before, with a note in the log and ``meta["selection_split"]``
+saying so (its ``test`` scores are then not independent of the selection).
 
 Augmentation (seeded): each training utterance is also used once with a random gain
 (-20..0 dB) and white noise 25-45 dB below its speech level, so the estimator tolerates
@@ -27,6 +30,7 @@ import time
 import numpy as np
 
 from .._optional import import_optional
+from ..errors import FapkitError
 from . import corpus
 from .features import FeatureExtractor, N_FEATURES
 from .network import PAPER_HIDDEN, Network
@@ -97,9 +101,9 @@ def frame_weights(silent: np.ndarray, rel_db: np.ndarray, silence_weight: float 
     Frames labelled silence, and the frame on either side of each pause, get
     ``silence_weight``; every other frame 1. With ``clean_db``, a frame labelled silence
     whose block energy is within ``clean_db`` dB of the running speech peak is taken for
-    speech the alignment missed (pocketsphinx on the espeak-ng voices): weight 0, and it
-    counts as speech for the neighbour rule. Training only; the evaluation reference is
-    never changed.
+    speech the labels missed (as the pocketsphinx alignments of the older corpus did):
+    weight 0, and it counts as speech for the neighbour rule. Training only; the evaluation
+    reference is never changed.
 
     Parameters
     ----------
@@ -133,12 +137,39 @@ def frame_weights(silent: np.ndarray, rel_db: np.ndarray, silence_weight: float 
     return w
 
 
+def selection_entries(entries, log=print) -> tuple:
+    """The utterances that select the epoch: (split name, entries).
+
+    Split ``val`` when the corpus has one; otherwise (a corpus made before it) ``test``, with a
+    note through ``log``.
+
+    Parameters
+    ----------
+    entries : list of dict
+        ``corpus.json`` entries (each with a ``split``).
+    log : callable
+        Takes the note (one line).
+
+    Returns
+    -------
+    (str, list of dict)
+        "val" or "test", and its entries in corpus order.
+    """
+    va = [e for e in entries if e["split"] == "val"]
+    if va:
+        return "val", va
+    log("note: the corpus has no 'val' split (made before it); selecting the epoch on 'test', "
+        "so its test scores are not independent of that choice")
+    return "test", [e for e in entries if e["split"] == "test"]
+
+
 def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, epochs: int = 40,
           seed: int = 0, lr: float = 3e-3, batch: int = 256, fps: float = 30.0,
           augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
           speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
           silence_weight: float = 1.0, silence_clean_db=None, log=print) -> Network:
-    """Train a network on a corpus directory; returns the best-validation ``Network``.
+    """Train a network on a corpus directory; returns the ``Network`` of the best epoch on the
+    ``val`` split (``selection_entries``; ``test`` for a corpus without one).
 
     Parameters
     ----------
@@ -159,7 +190,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     targets : "phones" or "video"
         "video": train on the utterances that have FAPs estimated from a marker video of
         their targets (the paper's route; no speed perturbation, which would need phone
-        targets); validation stays on the phone-derived targets.
+        targets); validation (epoch selection) stays on the phone-derived targets.
     silence_weight : float
         Loss weight of training frames labelled silence and of the frames next to a pause
         (``frame_weights``); 1 (default) is the plain mean squared error, bit for bit.
@@ -178,11 +209,12 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     if targets == "video":
         tr = [e for e in tr if e.get("video_targets")]
         if not tr:
-            from ..errors import FapkitError
             raise FapkitError(f"{corpus_dir}: no utterance has video targets "
                               "(tools/make_speech_corpus.py --video-targets N)")
         speed_perturb = ()
-    va = [e for e in entries if e["split"] == "test"]
+    selection, va = selection_entries(entries, log)
+    if not va:
+        raise FapkitError(f"{corpus_dir}: no 'val' or 'test' utterances to select the epoch on")
     t0 = time.time()
     key = Network([], [], np.zeros(0), np.zeros(0), input_kind=input_kind).feature_key
     dtr = build_dataset(corpus_dir, tr, fps, seed if augment_data else None, key,
@@ -205,7 +237,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
             f"{int((Wtr == 0).sum())} frames dropped, mean weight {float(Wtr.mean()):.3f}")
     Xva, Yva, Vva = assemble(dva)
     log(f"data: {len(Xtr)} training frames ({len(tr)} utterances, {len(dtr)} with augmentation), "
-        f"{len(Xva)} validation frames, {time.time() - t0:.1f} s")
+        f"{len(Xva)} validation frames (split {selection!r}, {len(va)} utterances), "
+        f"{time.time() - t0:.1f} s")
     sizes = [Xtr.shape[1], *hidden, Ytr.shape[1]]
     layers = []
     for a, b in zip(sizes, sizes[1:]):
@@ -248,8 +281,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     meta = {"trained": datetime.date.today().isoformat(), "seed": seed, "epochs": epochs,
             "lr": lr, "batch": batch, "hidden": list(hidden), "context": [past, future],
             "fps": fps, "voices": voices, "train_frames": int(len(Xtr)),
-            "val_frames": int(len(Xva)), "val_mse_halved": best, "augment": augment_data,
-            "n_features": N_FEATURES,
+            "val_frames": int(len(Xva)), "val_mse_halved": best, "selection_split": selection,
+            "augment": augment_data, "n_features": N_FEATURES,
             "input_kind": input_kind, "weight_decay": weight_decay,
             "speed_perturb": list(speed_perturb) if augment_data else [],
             "viseme_head": list(viseme_hidden), "targets": targets,

@@ -64,14 +64,14 @@ def test_speech2fap_bad_input_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "o.fap").exists()
 
 
-def _tiny_corpus(d):
-    """Two utterances (the bundled sample and its phones): one train, one test."""
+def _tiny_corpus(d, n=2):
+    """``n`` utterances (the bundled sample and its phones): u0 train, the others test."""
     d.mkdir()
     rows = [ln.split() for ln in PHONES.read_text().splitlines() if not ln.startswith("#")]
     phones = [(float(a), float(b), p) for a, b, p in rows]
     x = corpus.load_wav16(SAMPLE)
     entries = []
-    for uid, split in (("u0", "train"), ("u1", "test")):
+    for uid, split in [("u0", "train")] + [(f"u{i}", "test") for i in range(1, n)]:
         shutil.copy(SAMPLE, d / f"{uid}.wav")
         (d / f"{uid}.segs").write_text("#\n" + "".join(f"{b:.4f} 100 {p}\n" for a, b, p in phones))
         np.savez(d / f"{uid}.npz", **corpus.targets_for(phones, len(x)))
