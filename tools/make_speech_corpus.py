@@ -22,7 +22,10 @@ Needs Debian packages ``festival festvox-kallpc16k festvox-kdlpc16k festvox-us-s
 espeak-ng voices (``--espeak``, ``--espeak-heldout``; Debian ``espeak-ng`` / ``libespeak-ng1``
 1.51) add speakers with other acoustics. espeak-ng is GPL-3: it is a development-time tool
 here, nothing of it ships with fapkit, and the ``fapkit`` package never imports or loads it
-(only this script does). ``--align espeak`` (the default) loads ``libespeak-ng.so.1`` with
+(only this script does). The offline-resources notes advise using espeak-ng as an external
+program only; loading its shared library from this development script still puts no GPL code
+into fapkit (nothing of espeak-ng is in the repository, the package or its data, and nothing is
+distributed combined with it). ``--align pocketsphinx`` keeps to the external program. ``--align espeak`` (the default) loads ``libespeak-ng.so.1`` with
 ctypes (``espeak_synth``; constants and the ``espeak_EVENT`` layout from speak_lib.h, API
 revision 12) and takes the phone timings from the synthesiser itself: its phoneme events give
 the output sample at which each phoneme starts, so the labels are exact (``espeak_phones``;
@@ -480,8 +483,6 @@ def espeak_one(args) -> dict | None:
 def _espeak_pocketsphinx(voice: str, text: str) -> tuple:
     """``--align pocketsphinx``: the espeak-ng program speaks, pocketsphinx force-aligns;
     (int16 (n,) at 16 kHz, phone segments, [] when rejected)."""
-    import re
-
     import soundfile as sf
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -490,8 +491,17 @@ def _espeak_pocketsphinx(voice: str, text: str) -> tuple:
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         x, rate = sf.read(raw, dtype="float32")
     pcm = espeak_audio16(x, rate)
-    words = " ".join(re.findall(r"[a-z']+", text.lower()))
+    return pcm, pocketsphinx_align(pcm, text)
+
+
+def pocketsphinx_align(pcm, text: str) -> list:
+    """Force-align ``text`` to 16 kHz int16 speech with pocketsphinx 5.1.1 (its bundled US
+    English model): [(start_s, end_s, ARPAbet phone)] at 10 ms resolution, pauses as ``pau``;
+    [] when the aligner rejects the utterance. Also used by tools/align_real_speech.py."""
+    import re
+
     from pocketsphinx import Decoder
+    words = " ".join(re.findall(r"[a-z']+", text.lower()))
     try:
         d = Decoder(samprate=16000, bestpath=False, loglevel="FATAL", beam=1e-80, wbeam=1e-60,
                     pbeam=1e-80)          # wide beams: far fewer rejected utterances
@@ -500,13 +510,13 @@ def _espeak_pocketsphinx(voice: str, text: str) -> tuple:
             if second:
                 d.set_alignment()
             d.start_utt()
-            d.process_raw(pcm.tobytes(), full_utt=True)
+            d.process_raw(np.ascontiguousarray(pcm, "<i2").tobytes(), full_utt=True)
             d.end_utt()
         phones = [(ph.start / 100, (ph.start + ph.duration) / 100, ph.name.lower())
                   for w in d.get_alignment() for ph in w]
     except Exception:  # noqa: BLE001 - an utterance the aligner rejects is skipped
-        return pcm, []
-    return pcm, [(a, b, "pau" if p == "sil" else p) for a, b, p in phones]
+        return []
+    return [(a, b, "pau" if p == "sil" else p) for a, b, p in phones]
 
 
 def make_espeak(out: Path, sentences, split, voices, heldout, jobs, align="espeak") -> list:

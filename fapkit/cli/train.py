@@ -35,8 +35,11 @@ def register(subparsers) -> None:
     p.add_argument("--silence-clean-db", type=float, default=None, metavar="DB",
                    help="training only: a frame labelled silence whose energy is within DB "
                         "of the running speech peak gets weight 0 (default: keep all labels)")
+    p.add_argument("--channel-augment", action="store_true",
+                   help="pass the gain/noise copy through a random recording channel too "
+                        "(spectral tilt, high-pass, low-pass)")
     p.add_argument("--no-augment", action="store_true",
-                   help="no gain/noise or speed augmentation")
+                   help="no gain/noise, channel or speed augmentation")
     p.set_defaults(func=run)
 
 
@@ -58,7 +61,7 @@ def run(args) -> int:
                 seed=args.seed, lr=args.lr, batch=args.batch, augment_data=not args.no_augment,
                 input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed,
                 targets=args.targets, silence_weight=args.silence_weight,
-                silence_clean_db=args.silence_clean_db)
+                silence_clean_db=args.silence_clean_db, channel_augment=args.channel_augment)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "
           f"validation MSE {net.meta['val_mse_halved']:.5f} (halved units)")

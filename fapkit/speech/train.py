@@ -15,7 +15,10 @@ recording level and a noise floor that synthetic speech lacks; and, with ``speed
 once per factor resampled so that it plays ``1 / factor`` times as long with formants and
 pitch scaled by ``factor`` (speed perturbation; the phone times are scaled with it and the
 targets recomputed). That imitates shorter and longer vocal tracts, i.e. more speakers than
-the corpus's voices.
+the corpus's voices. With ``channel_augment`` the gain/noise copy also goes through a random
+recording channel (``random_channel``): a spectral tilt and, each with probability 1/2, a
+high-pass (60-300 Hz) and a low-pass (3.4-7.6 kHz) filter, level restored, since real
+microphones and rooms colour speech in ways the synthetic voices never are.
 
 Loss weights (optional, ``frame_weights``): frames labelled silence and the frame on either
 side of a pause can weigh more in the MSE (``silence_weight``), and silence labels that the
@@ -40,8 +43,27 @@ def _torch():
     return import_optional("torch", "train", "training the speech network")
 
 
-def augment(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Random gain and white noise (module doc); float32 (n,)."""
+def random_channel(x: np.ndarray, rng: np.random.Generator, rate: int = 16000) -> np.ndarray:
+    """``x`` through a random recording channel (module doc); float64 (n,), same RMS."""
+    from scipy import signal
+
+    y = signal.lfilter([1.0, -rng.uniform(-0.4, 0.6)], [1.0], x.astype(np.float64))  # tilt
+    if rng.random() < 0.5:
+        y = signal.sosfilt(signal.butter(2, rng.uniform(60, 300), "highpass", fs=rate,
+                                         output="sos"), y)
+    if rng.random() < 0.5:
+        y = signal.sosfilt(signal.butter(4, rng.uniform(3400, 7600), "lowpass", fs=rate,
+                                         output="sos"), y)
+    rms_x = np.sqrt(np.mean(x.astype(np.float64) ** 2))
+    rms_y = np.sqrt(np.mean(y ** 2))
+    return y * (rms_x / rms_y) if rms_y > 0 else y
+
+
+def augment(x: np.ndarray, rng: np.random.Generator, channel: bool = False) -> np.ndarray:
+    """Random gain and white noise, and with ``channel`` a random recording channel first
+    (module doc); float32 (n,)."""
+    if channel:
+        x = random_channel(x, rng)
     gain = 10 ** (rng.uniform(-20, 0) / 20)
     level = np.sqrt(np.mean(x.astype(np.float64) ** 2) + 1e-12)
     snr_db = rng.uniform(25, 45)
@@ -77,7 +99,7 @@ def speed_perturbed(corpus_dir, entry, x, factor: float, fps: float = 30.0) -> t
 
 
 def build_dataset(corpus_dir, entries, fps=30.0, augment_seed=None, key="inputs",
-                  speed_perturb=(), targets="phones") -> list:
+                  speed_perturb=(), targets="phones", channel_augment: bool = False) -> list:
     """[(inputs (n, 11) float64, targets (n, 5) float32, silent (n,) bool, viseme (n,) int)]
     per utterance (and per augmented copy, see the module doc)."""
     rng = np.random.default_rng(augment_seed) if augment_seed is not None else None
@@ -89,7 +111,8 @@ def build_dataset(corpus_dir, entries, fps=30.0, augment_seed=None, key="inputs"
             out.append((utterance_features(y, fps)[key], tgy["fap"], tgy["silent"], tgy["viseme"]))
         out.append((utterance_features(x, fps)[key], tg["fap"], tg["silent"], tg["viseme"]))
         if rng is not None:
-            out.append((utterance_features(augment(x, rng), fps)[key], tg["fap"], tg["silent"],
+            out.append((utterance_features(augment(x, rng, channel_augment), fps)[key],
+                        tg["fap"], tg["silent"],
                         tg["viseme"]))
     return out
 
@@ -167,7 +190,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
           seed: int = 0, lr: float = 3e-3, batch: int = 256, fps: float = 30.0,
           augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
           speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
-          silence_weight: float = 1.0, silence_clean_db=None, log=print) -> Network:
+          silence_weight: float = 1.0, silence_clean_db=None, channel_augment: bool = False,
+          log=print) -> Network:
     """Train a network on a corpus directory; returns the ``Network`` of the best epoch on the
     ``val`` split (``selection_entries``; ``test`` for a corpus without one).
 
@@ -183,6 +207,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         Adam weight decay (L2), 0 in the paper's configuration.
     speed_perturb : tuple of float
         Speed-perturbation factors for extra training copies (module doc); () for none.
+    channel_augment : bool
+        Pass the gain/noise copy through a random recording channel too (``random_channel``).
     viseme_hidden : tuple of int
         Hidden layers of the viseme classifier head (15 classes, cross-entropy on the
         frame's viseme from the phone timings); () for none (FAP 1 then comes from the
@@ -218,7 +244,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     t0 = time.time()
     key = Network([], [], np.zeros(0), np.zeros(0), input_kind=input_kind).feature_key
     dtr = build_dataset(corpus_dir, tr, fps, seed if augment_data else None, key,
-                        tuple(speed_perturb) if augment_data else (), targets)
+                        tuple(speed_perturb) if augment_data else (), targets,
+                        channel_augment and augment_data)
     dva = build_dataset(corpus_dir, va, fps, None, key)
     raw = np.concatenate([d[0] for d in dtr])
     mean, std = raw.mean(axis=0), raw.std(axis=0) + 1e-9
@@ -285,6 +312,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
             "augment": augment_data, "n_features": N_FEATURES,
             "input_kind": input_kind, "weight_decay": weight_decay,
             "speed_perturb": list(speed_perturb) if augment_data else [],
+            "channel_augment": bool(channel_augment and augment_data),
             "viseme_head": list(viseme_hidden), "targets": targets,
             "silence_weight": silence_weight, "silence_clean_db": silence_clean_db,
             "viseme_val_accuracy": acc if viseme_hidden else None}

@@ -113,3 +113,56 @@ def test_train_without_val_or_test_is_an_error(tmp_path):
     with pytest.raises(FapkitError, match="no 'val' or 'test' utterances"):
         train(tmp_path / "c", epochs=1, viseme_hidden=(), speed_perturb=(), augment_data=False,
               log=lambda m: None)
+
+
+# ---------------------------------------------------------------- channel augmentation
+def _tone_mix(n=16000):
+    t = np.arange(n) / 16000
+    return (0.3 * np.sin(2 * np.pi * 100 * t) + 0.3 * np.sin(2 * np.pi * 6000 * t)).astype(np.float32)
+
+
+def test_random_channel_keeps_the_level_and_is_seeded():
+    from fapkit.speech.train import random_channel
+    x = _tone_mix()
+    y = random_channel(x, np.random.default_rng(3))
+    assert np.isfinite(y).all()
+    assert np.sqrt(np.mean(y ** 2)) == pytest.approx(np.sqrt(np.mean(x.astype(float) ** 2)), rel=1e-9)
+    assert np.array_equal(y, random_channel(x, np.random.default_rng(3)))
+
+
+def test_random_channel_changes_the_spectrum():
+    # Over many draws the filters must move the balance between 100 Hz and 6 kHz both ways
+    # (tilt up and down, high-pass, low-pass): a channel that did nothing would keep it at 1.
+    from fapkit.speech.train import random_channel
+    x = _tone_mix()
+    ratios = []
+    for seed in range(40):
+        y = random_channel(x, np.random.default_rng(seed))
+        spec = np.abs(np.fft.rfft(y))          # 1 Hz bins over one second
+        ratios.append(spec[6000] / spec[100])
+    ratios = np.array(ratios)
+    assert ratios.min() < 0.7 and ratios.max() > 1.3
+
+
+def test_augment_without_channel_draws_what_it_always_drew():
+    # channel=False must not consume random numbers, so weights trained without
+    # --channel-augment stay bit-identical to those made before the option existed.
+    from fapkit.speech.train import augment
+    x = _tone_mix(4000)
+    a = augment(x, np.random.default_rng(7))
+    rng = np.random.default_rng(7)
+    gain = 10 ** (rng.uniform(-20, 0) / 20)
+    level = np.sqrt(np.mean(x.astype(np.float64) ** 2) + 1e-12)
+    snr_db = rng.uniform(25, 45)
+    noise = rng.standard_normal(len(x)) * level * 10 ** (-snr_db / 20)
+    assert np.array_equal(a, (gain * (x + noise)).astype(np.float32))
+    assert not np.array_equal(augment(x, np.random.default_rng(7), channel=True), a)
+
+
+def test_train_cli_channel_augment_is_recorded(tmp_path):
+    pytest.importorskip("torch")
+    _tiny_corpus(tmp_path / "c")
+    out = tmp_path / "w.npz"
+    assert main(["train", str(tmp_path / "c"), "-o", str(out), "--epochs", "1", "--hidden", "4,3",
+                 "--viseme-hidden", "", "--speed-perturb", "", "--channel-augment"]) == 0
+    assert load_network(out).meta["channel_augment"] is True
