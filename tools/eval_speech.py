@@ -161,6 +161,10 @@ def main(argv=None) -> int:
     for v in sorted(heldout):
         sets[f"synthetic held-out voice {v}"] = [e for e in index
                                                  if e["split"] == "heldout_voice" and e["voice"] == v]
+    if args.split == "val":          # the unheard voices that speak the val sentences
+        for v in sorted({e["voice"] for e in index if e["split"] == "val_voice"}):
+            sets[f"synthetic val voice {v} (val)"] = [e for e in index if e["split"] == "val_voice"
+                                                     and e["voice"] == v]
     train_entries = [e for e in index if e["split"] == "train"][::10]
     # Baseline gain: least squares of the reference open_jaw on the envelope (training split).
     num = den = 0.0

@@ -14,7 +14,8 @@ only), ``val`` when i % 7 == 3 (held-out sentences for model selection: ``fapkit
 its epoch there, and training options are chosen there) and ``train`` otherwise; ``test`` and
 ``val`` sentences are spoken at the first ``--stretches`` value only. The voice named by
 ``--heldout-voice`` is spoken only for evaluation (all sentences), an ``--espeak-heldout``
-voice speaks the ``test`` sentences. ``corpus.json`` lists utterances with voice, split,
+voice speaks the ``test`` sentences, an ``--espeak-val-voice`` voice the ``val`` sentences (an
+unheard voice that options may be chosen on). ``corpus.json`` lists utterances with voice, split,
 sentence and frame count.
 
 Needs Debian packages ``festival festvox-kallpc16k festvox-kdlpc16k festvox-us-slt-hts``.
@@ -351,6 +352,7 @@ def espeak_synth(voice: str, text: str, lib_path: str = ESPEAK_LIB) -> tuple:
 # with per-language overrides below where the IPA differs (rhotic en-us, Scottish monophthongs).
 ESPEAK_PHONES = {
     "p": "p", "b": "b", "t": "t", "d": "d", "k": "k", "g": "g", "t#": "dx",      # t# = [ɾ]
+    "t[": "t", "d[": "d",                                             # dental (en-029: [t̪] [d̪])
     "f": "f", "v": "v", "T": "th", "D": "dh", "s": "s", "z": "z", "S": "sh", "Z": "zh",
     "h": "hh", "tS": "ch", "dZ": "jh", "m": "m", "n": "n", "N": "ng", "l": "l", "@L": "el",
     "r": "r", "r-": "r", "w": "w", "w#": "w", "j": "y",                          # w# = [ʍ]
@@ -519,8 +521,32 @@ def pocketsphinx_align(pcm, text: str) -> list:
     return [(a, b, "pau" if p == "sil" else p) for a, b, p in phones]
 
 
-def make_espeak(out: Path, sentences, split, voices, heldout, jobs, align="espeak") -> list:
-    """Speak the espeak-ng voices (module doc), one fresh forked process per utterance."""
+def espeak_work(sentences, split, voices, heldout=(), val_voices=()) -> list:
+    """What the espeak-ng voices speak: [(voice, utterance id, text, split)]. Training voices
+    speak every sentence under its own split; ``heldout`` voices only the ``test`` sentences
+    (split ``heldout_voice``); ``val_voices`` only the ``val`` sentences (split ``val_voice``)."""
+    work = []
+    for voice in list(voices) + list(heldout) + list(val_voices):
+        tag = "".join(c if c.isalnum() else "_" for c in voice)
+        for i, text in enumerate(sentences):
+            sp = split[i]
+            if voice in heldout:
+                if split[i] != "test":
+                    continue        # held-out voice: the reported held-out sentences only
+                sp = "heldout_voice"
+            elif voice in val_voices:
+                if split[i] != "val":
+                    continue        # selection voice: the val sentences only
+                sp = "val_voice"
+            work.append((voice, f"es_{tag}_{i:04d}", text, sp))
+    return work
+
+
+def make_espeak(out: Path, sentences, split, voices, heldout, jobs, align="espeak",
+                val_voices=()) -> list:
+    """Speak the espeak-ng voices (module doc), one fresh forked process per utterance.
+    ``heldout`` voices speak the ``test`` sentences (split ``heldout_voice``), ``val_voices``
+    the ``val`` sentences (split ``val_voice``: an unheard voice to choose options on)."""
     import multiprocessing
 
     import scipy.signal  # noqa: F401 - imported once here, not in every forked child
@@ -528,14 +554,8 @@ def make_espeak(out: Path, sentences, split, voices, heldout, jobs, align="espea
 
     import fapkit  # noqa: F401
 
-    work = []
-    for voice in voices + heldout:
-        tag = "".join(c if c.isalnum() else "_" for c in voice)
-        for i, text in enumerate(sentences):
-            sp = "heldout_voice" if voice in heldout else split[i]
-            if voice in heldout and split[i] != "test":
-                continue            # held-out voice: the reported held-out sentences only
-            work.append((voice, f"es_{tag}_{i:04d}", text, out, sp, align))
+    work = [(voice, uid, text, out, sp, align)
+            for voice, uid, text, sp in espeak_work(sentences, split, voices, heldout, val_voices)]
     # maxtasksperchild=1: every utterance in a new process (espeak_synth: once per process)
     with multiprocessing.get_context("fork").Pool(jobs, maxtasksperchild=1) as pool:
         entries = [e for e in pool.imap(espeak_one, work, chunksize=1) if e is not None]
@@ -672,6 +692,9 @@ def main(argv=None) -> int:
                     help="write only the bundled demo sample (sample.wav + sample_phones.txt) to OUT")
     ap.add_argument("--espeak", default="", help="espeak-ng training voices, comma separated")
     ap.add_argument("--espeak-heldout", default="", help="espeak-ng voices for evaluation only")
+    ap.add_argument("--espeak-val-voice", default="",
+                    help="espeak-ng voices never trained on that speak the val sentences "
+                         "(split val_voice), to choose options on an unheard voice")
     ap.add_argument("--espeak-only", action="store_true",
                     help="add the espeak-ng voices to an existing corpus.json, no Festival")
     ap.add_argument("--align", choices=("espeak", "pocketsphinx"), default="espeak",
@@ -717,11 +740,12 @@ def main(argv=None) -> int:
     split = [split_of(i) for i in range(len(sentences))]
     if args.espeak_only:
         index = json.loads((args.out / "corpus.json").read_text())
-        remake = {"espeak:" + v for v in (args.espeak + "," + args.espeak_heldout).split(",") if v}
+        remake = {"espeak:" + v for v in ",".join([args.espeak, args.espeak_heldout,
+                                                    args.espeak_val_voice]).split(",") if v}
         index = [e for e in index if e["voice"] not in remake]     # other voices are kept
         index += make_espeak(args.out, sentences, split, [v for v in args.espeak.split(",") if v],
                              [v for v in args.espeak_heldout.split(",") if v], args.jobs,
-                             args.align)
+                             args.align, [v for v in args.espeak_val_voice.split(",") if v])
         (args.out / "corpus.json").write_text(json.dumps(index, indent=1))
         summarise(index)
         return 0
@@ -757,10 +781,10 @@ def main(argv=None) -> int:
             index.append({"id": uid, "voice": voice, "stretch": st, "sentence": i, "text": text,
                           "split": "heldout_voice" if voice == args.heldout_voice else split[i],
                           "frames": int(len(tg["fap"])), "rate": info.samplerate})
-    if args.espeak or args.espeak_heldout:
+    if args.espeak or args.espeak_heldout or args.espeak_val_voice:
         index += make_espeak(args.out, sentences, split, [v for v in args.espeak.split(",") if v],
                              [v for v in args.espeak_heldout.split(",") if v], args.jobs,
-                             args.align)
+                             args.align, [v for v in args.espeak_val_voice.split(",") if v])
     (args.out / "corpus.json").write_text(json.dumps(index, indent=1))
     summarise(index)
     return 0

@@ -131,3 +131,17 @@ def test_espeak_library_phoneme_events_match_the_audio():
             assert np.abs(seg).max(initial=0) == 0             # espeak-ng pauses are digital zero
         elif b - a > 0.03:
             assert np.abs(seg).max() > 100
+
+
+def test_espeak_work_held_out_and_val_voices_speak_only_their_sentences():
+    sentences = [f"sentence {i}" for i in range(15)]
+    split = [msc.split_of(i) for i in range(15)]
+    work = msc.espeak_work(sentences, split, ["en-us+m3"], ["en-gb-scotland+m1"], ["en-029+m4"])
+    by = {}
+    for voice, uid, text, sp in work:
+        by.setdefault(voice, []).append((int(uid.rsplit("_", 1)[1]), sp))
+        assert text == sentences[int(uid.rsplit("_", 1)[1])]
+    assert by["en-us+m3"] == [(i, split[i]) for i in range(15)]
+    assert by["en-gb-scotland+m1"] == [(i, "heldout_voice") for i in range(15) if split[i] == "test"]
+    assert by["en-029+m4"] == [(i, "val_voice") for i in range(15) if split[i] == "val"]
+    assert len({uid for _, uid, _, _ in work}) == len(work)          # ids are unique
