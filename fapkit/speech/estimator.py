@@ -32,7 +32,7 @@ class SpeechToFap:
     ----------
     weights : None, "paper", str/Path or Network
         None: the shipped default ("context": the paper's network with 2 past and 1 future
-        block of context, reflection coefficients, hidden layers 64-32, viseme head);
+        block of context, reflection coefficients, hidden layers 128-64, viseme head);
         "paper": the paper's 11-input 20-15-5 network; or a ``.npz`` from ``fapkit train``.
     fps : float
         Output frame rate (blocks per second); the network was trained at 30.
