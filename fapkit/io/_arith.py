@@ -295,6 +295,28 @@ def encode_segment(buf, pos, freq, tree, total, base, model_ids, symbols):
 
 # --------------------------------------------------------------------------- decoder
 @njit(cache=True)
+def _next_bit(buf, nbits, p, zeros, nread, bad_k, bad_pos, ring):
+    """The decoder's next arithmetic bit at bit ``p``: first skips the stuffed 1 due after
+    STUFF_ZEROS zeros (the first place where it is missing goes to bad_k / bad_pos), reads 0
+    past the end, and records the position after each bit in ``ring`` (for the segment-end
+    rewind). Returns (bit, p, zeros, nread, bad_k, bad_pos)."""
+    if zeros >= STUFF_ZEROS:
+        sb = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
+        if sb == 1:
+            p += 1
+            zeros = 0
+        elif bad_k < 0:
+            bad_k = nread + 1
+            bad_pos = p
+    bit = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
+    p += 1
+    zeros = zeros + 1 if bit == 0 else 0
+    nread += 1
+    ring[nread & 15] = p
+    return bit, p, zeros, nread, bad_k, bad_pos
+
+
+@njit(cache=True)
 def decode_segment(buf, nbits, pos, freq, tree, total, base, model_ids, out):
     """Decode one segment at bit ``pos``; the inverse of ``encode_segment``.
 
@@ -335,20 +357,8 @@ def decode_segment(buf, nbits, pos, freq, tree, total, base, model_ids, out):
     p = pos
     code = 0
     for _ in range(16):
-        # --- next arithmetic bit (inlined twice below; keep the copies identical)
-        if zeros >= STUFF_ZEROS:
-            sb = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
-            if sb == 1:
-                p += 1
-                zeros = 0
-            elif bad_stuff_k < 0:
-                bad_stuff_k = nread + 1
-                bad_stuff_pos = p
-        bit = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
-        p += 1
-        zeros = zeros + 1 if bit == 0 else 0
-        nread += 1
-        ring[nread & 15] = p
+        bit, p, zeros, nread, bad_stuff_k, bad_stuff_pos = _next_bit(
+            buf, nbits, p, zeros, nread, bad_stuff_k, bad_stuff_pos, ring)
         code = 2 * code + bit
     low = 0
     high = TOP
@@ -385,19 +395,8 @@ def decode_segment(buf, nbits, pos, freq, tree, total, base, model_ids, out):
             low = 2 * low
             high = 2 * high + 1
             shifts += 1
-            if zeros >= STUFF_ZEROS:
-                sb = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
-                if sb == 1:
-                    p += 1
-                    zeros = 0
-                elif bad_stuff_k < 0:
-                    bad_stuff_k = nread + 1
-                    bad_stuff_pos = p
-            bit = 0 if p >= nbits else (buf[p >> 3] >> (7 - (p & 7))) & 1
-            p += 1
-            zeros = zeros + 1 if bit == 0 else 0
-            nread += 1
-            ring[nread & 15] = p
+            bit, p, zeros, nread, bad_stuff_k, bad_stuff_pos = _next_bit(
+                buf, nbits, p, zeros, nread, bad_stuff_k, bad_stuff_pos, ring)
             code = 2 * code + bit
         _update(freq, tree, total, base, m, s)
     end = ring[(shifts + 2) & 15]
@@ -430,8 +429,8 @@ def rdo_residuals(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_h
     ``a = q0 - sign(q0)`` (one step nearer zero); the one in the alphabet with the least
     ``(d - q qstep)^2 + lam * R(q)`` is taken, ties to q0. ``R(q) = log2(total / f[q - lo])``
     is the exact cost of the symbol in the FAP's adaptive P model as the arithmetic coder will
-    hold it at that point: every model starts from all-ones and is updated after each choice
-    exactly as ``_update`` does (halving included). The models of different FAPs never
+    hold it at that point: the models are the coder's own (``_fw_reset``, then ``_update``
+    after each choice, halving included). The models of different FAPs never
     interact, so each FAP's choices depend only on its own past.
 
     Parameters
@@ -464,10 +463,12 @@ def rdo_residuals(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_h
     base = np.zeros(k + 1, np.int64)
     for c in range(k):
         base[c + 1] = base[c] + hi[c] - lo[c] + 1
-    freq = np.ones(base[k], np.int64)
-    total = np.empty(k, np.int64)
-    for c in range(k):
-        total[c] = hi[c] - lo[c] + 1
+    # The coder's own model arrays and updates (Models, _update), so the costs are those of
+    # the models write_segment will hold.
+    freq = np.empty(base[k], np.int32)
+    tree = np.empty(base[k], np.int32)
+    total = np.empty(k, np.int32)
+    _fw_reset(freq, tree, total, base)
     prev = start.copy()
     status = RDO_OK
     for t in range(n_t):
@@ -500,18 +501,7 @@ def rdo_residuals(x, start, qstep, lo, hi, lam, limit, sym, rec, need_lo, need_h
                     else:
                         need_lo[c] = min(need_lo[c], q0)
                         s = lo[c]
-            # the model update of the arithmetic coder (_update)
-            b = base[c]
-            n = base[c + 1] - b
-            if total[c] >= MAX_TOTAL:
-                tt = 0
-                for i in range(n):
-                    f = (freq[b + i] + 1) // 2
-                    freq[b + i] = f
-                    tt += f
-                total[c] = tt
-            freq[b + s - lo[c]] += 1
-            total[c] += 1
+            _update(freq, tree, total, base, c, s - lo[c])
             prev[c] += s * qs
             sym[t, c] = s
             rec[t, c] = prev[c]
