@@ -738,14 +738,18 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     sentences = make_sentences(args.sentences, args.seed)
     split = [split_of(i) for i in range(len(sentences))]
+    es_train, es_heldout, es_val = ([v for v in a.split(",") if v] for a in
+                                    (args.espeak, args.espeak_heldout, args.espeak_val_voice))
+
+    def speak_espeak():
+        return make_espeak(args.out, sentences, split, es_train, es_heldout, args.jobs,
+                           args.align, es_val)
+
     if args.espeak_only:
         index = json.loads((args.out / "corpus.json").read_text())
-        remake = {"espeak:" + v for v in ",".join([args.espeak, args.espeak_heldout,
-                                                    args.espeak_val_voice]).split(",") if v}
+        remake = {"espeak:" + v for v in es_train + es_heldout + es_val}
         index = [e for e in index if e["voice"] not in remake]     # other voices are kept
-        index += make_espeak(args.out, sentences, split, [v for v in args.espeak.split(",") if v],
-                             [v for v in args.espeak_heldout.split(",") if v], args.jobs,
-                             args.align, [v for v in args.espeak_val_voice.split(",") if v])
+        index += speak_espeak()
         (args.out / "corpus.json").write_text(json.dumps(index, indent=1))
         summarise(index)
         return 0
@@ -781,10 +785,8 @@ def main(argv=None) -> int:
             index.append({"id": uid, "voice": voice, "stretch": st, "sentence": i, "text": text,
                           "split": "heldout_voice" if voice == args.heldout_voice else split[i],
                           "frames": int(len(tg["fap"])), "rate": info.samplerate})
-    if args.espeak or args.espeak_heldout or args.espeak_val_voice:
-        index += make_espeak(args.out, sentences, split, [v for v in args.espeak.split(",") if v],
-                             [v for v in args.espeak_heldout.split(",") if v], args.jobs,
-                             args.align, [v for v in args.espeak_val_voice.split(",") if v])
+    if es_train or es_heldout or es_val:
+        index += speak_espeak()
     (args.out / "corpus.json").write_text(json.dumps(index, indent=1))
     summarise(index)
     return 0
