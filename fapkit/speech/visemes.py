@@ -84,6 +84,59 @@ PHONE_VISEMES = {
 }
 
 
+# ------------------------------------------------------------------ lip FAPs
+#: The lip FAPs the phonetic estimator writes besides the paper's five (spec/faps.csv numbers):
+#: inner lip mid and side points (4, 5, 8-11), protrusion (16, 17), and the outer lip mid and
+#: side points (51, 52, 55-58). The outer corners (53, 54, 59, 60) are left out on purpose: on
+#: fapkit's head they follow the inner corners 6, 7, 12, 13 (face/deform.py ``_FOLLOWERS``),
+#: so sending both would move each corner twice; the corners' shape is in ``VISEME_TARGETS``.
+LIP_FAPS = (4, 5, 8, 9, 10, 11, 16, 17, 51, 52, 55, 56, 57, 58)
+
+#: Lip FAP targets per viseme, in FAPU (MNS: every FAP of LIP_FAPS is in MNS), signs as the
+#: spec/faps.csv directions (4, 8, 9, 51, 55, 56 positive = upper lip down; 5, 10, 11, 52, 57,
+#: 58 positive = lower lip up; 16, 17 positive = forward). They are the lips' own motion on top
+#: of the jaw's (the lower lip rides on open_jaw): fapkit's own numbers, chosen on the generic
+#: head (1024 MNS = the mouth-nose distance) from what the visemes look like:
+#: PP presses the lips a little together and forward (the closure against the jaw is
+#: ``JAW_COMPENSATION``); FF tucks the lower lip back under the upper teeth (they sit 360 MNS
+#: behind the neutral lips on the generic head) and lifts the upper lip off them; CH, RR, oh, ou
+#: round and protrude (ou most: /uw w/); ih (/iy ih y/) pulls the lips thin against the teeth
+#: (its spread is the corner stretch of VISEME_TARGETS); open vowels lift the upper lip a little
+#: off the teeth. Side points (8-11, 55-58) move about 0.8 of the mid point (the lip's curve);
+#: outer points move with the inner ones except where the lip rolls (FF, CH).
+#: Columns: 4, 5, 8, 9, 10, 11, 16, 17, 51, 52, 55, 56, 57, 58 (LIP_FAPS).
+LIP_TARGETS = {
+    #       4     5     8     9    10    11    16    17    51    52    55    56    57    58
+    "sil": (0,    0,    0,    0,    0,    0,    0,    0,    0,    0,    0,    0,    0,    0),
+    "PP":  (60,   80,   50,   50,   60,   60,   60,   60,   40,   60,   30,   30,   50,   50),
+    "FF":  (-100, 60,   -80,  -80,  50,   50,   -330, 0,    -90,  0,    -70,  -70,  0,    0),
+    "TH":  (-60,  0,    -50,  -50,  0,    0,    0,    0,    -50,  0,    -40,  -40,  0,    0),
+    "DD":  (-40,  0,    -30,  -30,  0,    0,    0,    0,    -30,  0,    -25,  -25,  0,    0),
+    "kk":  (-20,  0,    -15,  -15,  0,    0,    0,    0,    -15,  0,    -10,  -10,  0,    0),
+    "CH":  (-100, -60,  -80,  -80,  -50,  -50,  280,  300,  -120, -80,  -95,  -95,  -65,  -65),
+    "SS":  (-50,  -30,  -40,  -40,  -25,  -25,  0,    0,    -40,  -25,  -30,  -30,  -20,  -20),
+    "nn":  (-40,  0,    -30,  -30,  0,    0,    0,    0,    -30,  0,    -25,  -25,  0,    0),
+    "RR":  (-40,  -20,  -30,  -30,  -15,  -15,  180,  200,  -40,  -20,  -30,  -30,  -15,  -15),
+    "aa":  (-60,  0,    -50,  -50,  0,    0,    0,    0,    -50,  0,    -40,  -40,  0,    0),
+    "E":   (-50,  0,    -40,  -40,  0,    0,    0,    0,    -40,  0,    -30,  -30,  0,    0),
+    "ih":  (-40,  -20,  -30,  -30,  -15,  -15,  -50,  -50,  -30,  -15,  -25,  -25,  -10,  -10),
+    "oh":  (-40,  -30,  -30,  -30,  -25,  -25,  250,  250,  -40,  -30,  -30,  -30,  -25,  -25),
+    "ou":  (-60,  -60,  -50,  -50,  -50,  -50,  400,  420,  -60,  -60,  -50,  -50,  -50,  -50),
+}
+
+#: Lip closure against the jaw: on /p b m/ the lips close whatever the jaw does (the jaw is a
+#: little open there from the neighbouring vowels' coarticulation), and on /f v/ the lower lip
+#: reaches the upper teeth. The lips' FAPs then get ``factor x open_jaw`` (FAPU) on top of the
+#: blend, weighted by a closure gate that is 1 over the whole consonant (``CLOSURE_TAU`` tails).
+#: Per viseme: (upper-lip factor for 4, 8, 9, 51, 55, 56; lower-lip factor for 5, 10, 11, 52,
+#: 57, 58). On the generic head the lower inner lip moves 1.25 MNS per MNS of open_jaw (it sits
+#: further from the jaw pivot than the chin); 0.3 + 1.0 closes it with room to spare, and the
+#: head's lip contact (face/deform.py) takes up the excess, as real lips press together.
+JAW_COMPENSATION = {"PP": (0.3, 1.0), "FF": (0.0, 1.0)}
+#: Tail time constant (s) of the closure gate: short, as lips close in 20-40 ms.
+CLOSURE_TAU = 0.015
+
+
 def viseme_number(name: str) -> int:
     """Viseme number (0..14) of a viseme name, from spec/visemes.csv."""
     return spec.viseme(name).number
@@ -176,15 +229,9 @@ def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S)
     times = np.asarray(times, np.float64)
     if not segments:
         return np.zeros((len(times), 5)), np.zeros(len(times), np.int64)
-    start = np.array([s[0] for s in segments], np.float64)
-    end = np.array([s[1] for s in segments], np.float64)
-    names = [s[2] for s in segments]
+    start, end, names, dom = _dominance(segments, times)
     tgt = np.array([(VISEME_TARGETS[v][0], VISEME_TARGETS[v][1], VISEME_TARGETS[v][1],
                      VISEME_TARGETS[v][2], VISEME_TARGETS[v][2]) for v in names])
-    alpha = np.array([DOMINANCE.get(v, DOMINANCE_DEFAULT) for v in names])
-    centre, half = 0.5 * (start + end), 0.25 * (end - start)
-    dist = np.maximum(0.0, np.abs(times[:, None] - centre[None, :]) - half[None, :])
-    dom = alpha[None, :] * np.exp(-dist / DOMINANCE_TAU)
     fap = (dom @ tgt) / np.maximum(dom.sum(axis=1, keepdims=True), 1e-300)
     if pause_closure > 0:
         fap *= _pause_gate(start, end, names, times, pause_closure)[:, None]
@@ -193,6 +240,78 @@ def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S)
     nums = np.array([viseme_number(v) for v in names])
     vis = np.where(seg >= 0, nums[np.maximum(seg, 0)], 0)
     return fap, vis
+
+
+def _dominance(segments, times) -> tuple:
+    """(start (S,), end (S,), names, dominance float64 (n, S)) of viseme segments at ``times``
+    (the blend weights of ``viseme_trajectories``)."""
+    start = np.array([s[0] for s in segments], np.float64)
+    end = np.array([s[1] for s in segments], np.float64)
+    names = [s[2] for s in segments]
+    alpha = np.array([DOMINANCE.get(v, DOMINANCE_DEFAULT) for v in names])
+    centre, half = 0.5 * (start + end), 0.25 * (end - start)
+    dist = np.maximum(0.0, np.abs(times[:, None] - centre[None, :]) - half[None, :])
+    return start, end, names, alpha[None, :] * np.exp(-dist / DOMINANCE_TAU)
+
+
+def lip_target_matrix() -> np.ndarray:
+    """``LIP_TARGETS`` as an array: float64 (15, len(LIP_FAPS)), FAPU; row = viseme number."""
+    out = np.zeros((N_VISEMES, len(LIP_FAPS)))
+    for name, row in LIP_TARGETS.items():
+        out[viseme_number(name)] = row
+    return out
+
+
+def lip_trajectories(segments, times, open_jaw, pause_closure: float = PAUSE_CLOSURE_S) -> np.ndarray:
+    """Coarticulated lip FAPs (``LIP_FAPS``) from viseme segments, in FAPU.
+
+    The same dominance blend and pause gate as ``viseme_trajectories`` over ``LIP_TARGETS``,
+    plus the closure against the jaw (``JAW_COMPENSATION``): for each /p b m/ (/f v/) segment a
+    gate ``c(t) = exp(-max(0, |t - centre| - duration / 2) / CLOSURE_TAU)`` (1 over the whole
+    consonant), and the upper (lower) lip FAPs get ``max over segments of c x factor`` times
+    ``open_jaw``, so the lips meet (the lower lip reaches the teeth) even while the jaw is a
+    little open from the neighbouring vowels.
+
+    Parameters
+    ----------
+    segments : list of (start_s, end_s, viseme_name)
+    times : ndarray, float (n,), seconds
+    open_jaw : ndarray, float (n,), FAPU (MNS)
+        The jaw at the same times (FAP 3 of ``viseme_trajectories`` times its scale).
+    pause_closure : float
+        As for ``viseme_trajectories``.
+
+    Returns
+    -------
+    ndarray, float64 (n, len(LIP_FAPS)), FAPU
+    """
+    times = np.asarray(times, np.float64)
+    out = np.zeros((len(times), len(LIP_FAPS)))
+    if not segments:
+        return out
+    start, end, names, dom = _dominance(segments, times)
+    tgt = np.array([LIP_TARGETS[v] for v in names], np.float64)
+    out = (dom @ tgt) / np.maximum(dom.sum(axis=1, keepdims=True), 1e-300)
+    upper = np.isin(LIP_FAPS, _UPPER_LIP)
+    lower = np.isin(LIP_FAPS, _LOWER_LIP)
+    cu, cl = np.zeros(len(times)), np.zeros(len(times))
+    for a, b, v in zip(start, end, names):
+        if v in JAW_COMPENSATION:
+            ku, kl = JAW_COMPENSATION[v]
+            c = np.exp(-np.maximum(0.0, np.abs(times - 0.5 * (a + b)) - 0.5 * (b - a)) / CLOSURE_TAU)
+            cu, cl = np.maximum(cu, ku * c), np.maximum(cl, kl * c)
+    jaw = np.maximum(np.asarray(open_jaw, np.float64), 0.0)
+    out[:, upper] += (cu * jaw)[:, None]
+    out[:, lower] += (cl * jaw)[:, None]
+    if pause_closure > 0:
+        out *= _pause_gate(start, end, names, times, pause_closure)[:, None]
+    return out
+
+
+# Upper and lower lip FAPs of LIP_FAPS (spec/faps.csv: feature points 2.2, 2.6, 2.7, 8.1, 8.5,
+# 8.6 are on the upper lip; 2.3, 2.8, 2.9, 8.2, 8.7, 8.8 on the lower).
+_UPPER_LIP = (4, 8, 9, 51, 55, 56)
+_LOWER_LIP = (5, 10, 11, 52, 57, 58)
 
 
 def _pause_gate(start, end, names, times, ramp) -> np.ndarray:
