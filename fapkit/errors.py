@@ -96,3 +96,11 @@ class RangeWarning(FapkitWarning):
 
 class AudioWarning(FapkitWarning):
     """Audio input was converted or looks suspicious (stereo mixed down, resampled, clipped)."""
+
+
+class TranscriptError(FapkitError, ValueError):
+    """A transcript that cannot be used (empty, not UTF-8, not in the model's language)."""
+
+
+class AlignmentWarning(FapkitWarning):
+    """A transcript did not fit a stretch of the audio; phone recognition was used there."""
