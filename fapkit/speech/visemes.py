@@ -135,6 +135,9 @@ LIP_TARGETS = {
 JAW_COMPENSATION = {"PP": (0.3, 1.0), "FF": (0.0, 1.0)}
 #: Tail time constant (s) of the closure gate: short, as lips close in 20-40 ms.
 CLOSURE_TAU = 0.015
+#: Pause ramp (s) of the lip FAPs: lips move faster than the jaw (20-40 ms), so they take
+#: their shape within a consonant that follows or precedes a pause.
+LIP_PAUSE_CLOSURE_S = 0.03
 
 
 def viseme_number(name: str) -> int:
@@ -195,7 +198,8 @@ def phones_to_visemes(phones) -> list:
     return out
 
 
-def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S) -> tuple:
+def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S,
+                        reach: float | None = None) -> tuple:
     """Coarticulated mouth FAP targets from viseme segments (dominance-function blending).
 
     Each segment ``s`` pulls the mouth towards its target ``T_s`` with a dominance
@@ -218,6 +222,10 @@ def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S)
     times : ndarray, float (n,), seconds
     pause_closure : float
         Ramp length in seconds (default ``PAUSE_CLOSURE_S``); 0 for the blend alone.
+    reach : float, optional
+        Segments further than this (s) from a time do not count there (their weight is below
+        ``exp(-reach / DOMINANCE_TAU)``): a stream computed in pieces then gives the frames of
+        one call on the whole (the phonetic estimator uses 0.5 s). None: every segment.
 
     Returns
     -------
@@ -229,7 +237,7 @@ def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S)
     times = np.asarray(times, np.float64)
     if not segments:
         return np.zeros((len(times), 5)), np.zeros(len(times), np.int64)
-    start, end, names, dom = _dominance(segments, times)
+    start, end, names, dom = _dominance(segments, times, reach)
     tgt = np.array([(VISEME_TARGETS[v][0], VISEME_TARGETS[v][1], VISEME_TARGETS[v][1],
                      VISEME_TARGETS[v][2], VISEME_TARGETS[v][2]) for v in names])
     fap = (dom @ tgt) / np.maximum(dom.sum(axis=1, keepdims=True), 1e-300)
@@ -242,7 +250,7 @@ def viseme_trajectories(segments, times, pause_closure: float = PAUSE_CLOSURE_S)
     return fap, vis
 
 
-def _dominance(segments, times) -> tuple:
+def _dominance(segments, times, reach=None) -> tuple:
     """(start (S,), end (S,), names, dominance float64 (n, S)) of viseme segments at ``times``
     (the blend weights of ``viseme_trajectories``)."""
     start = np.array([s[0] for s in segments], np.float64)
@@ -251,7 +259,10 @@ def _dominance(segments, times) -> tuple:
     alpha = np.array([DOMINANCE.get(v, DOMINANCE_DEFAULT) for v in names])
     centre, half = 0.5 * (start + end), 0.25 * (end - start)
     dist = np.maximum(0.0, np.abs(times[:, None] - centre[None, :]) - half[None, :])
-    return start, end, names, alpha[None, :] * np.exp(-dist / DOMINANCE_TAU)
+    dom = alpha[None, :] * np.exp(-dist / DOMINANCE_TAU)
+    if reach is not None:
+        dom[dist > reach] = 0.0
+    return start, end, names, dom
 
 
 def lip_target_matrix() -> np.ndarray:
@@ -262,7 +273,8 @@ def lip_target_matrix() -> np.ndarray:
     return out
 
 
-def lip_trajectories(segments, times, open_jaw, pause_closure: float = PAUSE_CLOSURE_S) -> np.ndarray:
+def lip_trajectories(segments, times, open_jaw, pause_closure: float = LIP_PAUSE_CLOSURE_S,
+                     reach: float | None = None) -> np.ndarray:
     """Coarticulated lip FAPs (``LIP_FAPS``) from viseme segments, in FAPU.
 
     The same dominance blend and pause gate as ``viseme_trajectories`` over ``LIP_TARGETS``,
@@ -279,6 +291,9 @@ def lip_trajectories(segments, times, open_jaw, pause_closure: float = PAUSE_CLO
     open_jaw : ndarray, float (n,), FAPU (MNS)
         The jaw at the same times (FAP 3 of ``viseme_trajectories`` times its scale).
     pause_closure : float
+        As for ``viseme_trajectories``; by default ``LIP_PAUSE_CLOSURE_S``, shorter than the
+        jaw's, so a consonant next to a pause (the /f/ of a first "front") is shaped.
+    reach : float, optional
         As for ``viseme_trajectories``.
 
     Returns
@@ -289,7 +304,7 @@ def lip_trajectories(segments, times, open_jaw, pause_closure: float = PAUSE_CLO
     out = np.zeros((len(times), len(LIP_FAPS)))
     if not segments:
         return out
-    start, end, names, dom = _dominance(segments, times)
+    start, end, names, dom = _dominance(segments, times, reach)
     tgt = np.array([LIP_TARGETS[v] for v in names], np.float64)
     out = (dom @ tgt) / np.maximum(dom.sum(axis=1, keepdims=True), 1e-300)
     upper = np.isin(LIP_FAPS, _UPPER_LIP)
@@ -298,7 +313,10 @@ def lip_trajectories(segments, times, open_jaw, pause_closure: float = PAUSE_CLO
     for a, b, v in zip(start, end, names):
         if v in JAW_COMPENSATION:
             ku, kl = JAW_COMPENSATION[v]
-            c = np.exp(-np.maximum(0.0, np.abs(times - 0.5 * (a + b)) - 0.5 * (b - a)) / CLOSURE_TAU)
+            dist = np.maximum(0.0, np.abs(times - 0.5 * (a + b)) - 0.5 * (b - a))
+            c = np.exp(-dist / CLOSURE_TAU)
+            if reach is not None:
+                c[dist > reach] = 0.0
             cu, cl = np.maximum(cu, ku * c), np.maximum(cl, kl * c)
     jaw = np.maximum(np.asarray(open_jaw, np.float64), 0.0)
     out[:, upper] += (cu * jaw)[:, None]
@@ -398,4 +416,54 @@ def fap1_from_probabilities(prob: np.ndarray, pause: np.ndarray | None = None) -
         out[p, 0] = _sil()
         out[p, 1] = _sil()
         out[p, 2] = blend_max
+    return out
+
+
+def fap1_from_segments(segments, times, pause_closure: float = PAUSE_CLOSURE_S,
+                       reach: float | None = None) -> np.ndarray:
+    """FAP 1 fields from viseme segments (the phonetic estimator: the visemes are known).
+
+    viseme_select1 is the viseme of the segment containing each time, viseme_select2 the
+    other viseme of greatest dominance there (``viseme_trajectories``' blend weights, summed
+    per viseme), viseme_blend = 63 x w1 / (w1 + w2) of their dominances (63 = select1 only).
+    Where the pause gate is below one half (in and next to silences) the viseme is ``sil``.
+
+    Parameters
+    ----------
+    segments : list of (start_s, end_s, viseme_name)
+    times : ndarray, float (n,), seconds
+    pause_closure, reach : float
+        As for ``viseme_trajectories``.
+
+    Returns
+    -------
+    ndarray, int32 (n, 4)
+        viseme_select1, viseme_select2, viseme_blend, viseme_def (0).
+    """
+    times = np.asarray(times, np.float64)
+    blend_max = spec.high_level_fields(1)[2].max
+    out = np.zeros((len(times), 4), np.int32)
+    out[:, 0] = out[:, 1] = _sil()
+    out[:, 2] = blend_max
+    if not segments or not len(times):
+        return out
+    start, end, names, dom = _dominance(segments, times, reach)
+    nums = np.array([viseme_number(v) for v in names])
+    per = np.zeros((len(times), N_VISEMES))
+    np.add.at(per.T, nums, dom.T)              # dominance summed per viseme, (n, 15)
+    inside = (times[:, None] >= start[None, :]) & (times[:, None] < end[None, :])
+    seg = np.where(inside.any(axis=1), np.argmax(inside, axis=1), -1)
+    s1 = np.where(seg >= 0, nums[np.maximum(seg, 0)], np.argmax(per, axis=1))
+    rest = per.copy()
+    rest[np.arange(len(times)), s1] = -1.0
+    s2 = np.argmax(rest, axis=1)
+    w1 = per[np.arange(len(times)), s1]
+    w2 = np.maximum(rest[np.arange(len(times)), s2], 0.0)
+    blend = np.rint(blend_max * w1 / np.maximum(w1 + w2, 1e-300)).astype(np.int32)
+    out[:, 0], out[:, 1], out[:, 2] = s1, s2, blend
+    gate = (_pause_gate(start, end, names, times, pause_closure) if pause_closure > 0
+            else np.ones(len(times)))
+    quiet = (gate < 0.5) | (s1 == _sil())
+    out[quiet, 0] = out[quiet, 1] = _sil()
+    out[quiet, 2] = blend_max
     return out

@@ -1,0 +1,605 @@
+"""The phonetic speech estimator: phones (recognised, or aligned to a transcript) -> FAPs.
+
+Pipeline (``PhoneticToFap``, streaming; ``phonetic_to_fap`` one shot):
+
+1. Audio at 16 kHz (``audio``: mixed to mono, polyphase-resampled) is cut into stretches at
+   pauses (``PauseCutter``): at the quietest 250 ms between ``MIN_STRETCH_S`` and
+   ``MAX_STRETCH_S`` into the buffer, so pocketsphinx never sees more than ``MAX_STRETCH_S``
+   at a time and memory stays flat in the file's length.
+2. Each stretch becomes phone segments (phones.py): recognised by pocketsphinx without a
+   transcript (``METHOD``), or force-aligned to the transcript's words when ``text`` is given
+   (``TranscriptAligner``; words missing from the dictionary are spelled by ``lts``; when the
+   words do not fit a stretch an ``AlignmentWarning`` names its time span and what recognition
+   heard there, and recognition gives that stretch's phones).
+3. Pauses: pocketsphinx's silences and fillers, plus an energy gate (``EnergyGate``): every
+   run of at least ``GATE_MIN_PAUSE_S`` whose 10 ms energy is within ``GATE_FLOOR_DB`` of the
+   noise floor (or ``GATE_RELATIVE_DB`` under the speech peak) is silence whatever the
+   recogniser heard there (breaths, room noise, hum), so the mouth is neutral in it.
+4. Phones -> visemes -> FAPs with the same table and coarticulation as the training targets
+   (visemes.viseme_trajectories: FAPs 3, 6, 7, 12, 13; visemes.lip_trajectories: the lip FAPs
+   ``visemes.LIP_FAPS``, /p b m/ closed against the jaw; visemes.fap1_from_segments: FAP 1),
+   at the centre of each block of 1/fps s as the network's frames (features.block_boundaries).
+
+Method choice (``METHOD``): measured by tools/compare_phonetic.py on real speech (see there and
+the README's "Speech to FAP" section for the figures).
+"""
+from __future__ import annotations
+
+import sys
+import warnings
+
+import numpy as np
+
+from .. import spec
+from ..errors import AlignmentWarning, AudioWarning, FapkitError, TranscriptError
+from ..stream import FapSequence, normalization_scale
+from . import audio, features, phones as _phones, visemes as vis
+
+#: Phone recognition without a transcript (phones.Recogniser methods): "allphone" (the phone
+#: loop) measured better than "words" (word recognition + alignment) on real speech, and ~3x
+#: faster (tools/compare_phonetic.py).
+METHOD = "allphone"
+
+#: Stretches handed to pocketsphinx (s): cut at the quietest point between these lengths.
+MIN_STRETCH_S = 4.0
+MAX_STRETCH_S = 16.0
+#: Length (s) of the quiet window the cutter looks for.
+CUT_WINDOW_S = 0.25
+
+#: Energy gate (10 ms frames): a frame is quiet when its energy is below
+#: max(noise floor + GATE_FLOOR_DB, speech peak - GATE_RELATIVE_DB, GATE_ABSOLUTE_DB).
+GATE_FLOOR_DB = 10.0
+GATE_RELATIVE_DB = 40.0
+GATE_ABSOLUTE_DB = -75.0
+#: Quiet runs at least this long are pauses (s); shorter dips are stops and weak consonants.
+GATE_MIN_PAUSE_S = 0.12
+#: Percentile of a stretch's frame energies taken as its noise floor, and of its speech peak.
+FLOOR_PERCENTILE = 5.0
+PEAK_PERCENTILE = 99.0
+
+#: Transcripts: one alignment of the whole file up to this length (s); longer files are
+#: aligned stretch by stretch, the text split by where word recognition hears it.
+ALIGN_WHOLE_S = 40.0
+
+#: Coarticulation reach (s): segments further from a frame do not move it (visemes.py
+#: ``reach``), so frames computed stretch by stretch equal those of one call on the whole.
+REACH_S = 0.5
+#: Frames are emitted once the audio this far (s) after them is decoded (> REACH_S).
+HORIZON_S = REACH_S + 0.05
+
+#: FAPs the estimator writes (besides FAP 1): the paper's five and the lip FAPs.
+MOUTH_FAPS = (3, 6, 7, 12, 13)
+OUTPUT_FAPS = MOUTH_FAPS + vis.LIP_FAPS
+
+_FRAME = audio.TARGET_RATE // _phones.FRAME_RATE          # 160 samples: pocketsphinx's 10 ms
+
+
+def frame_energy_db(x16: np.ndarray) -> np.ndarray:
+    """Mean-square energy in dB re full scale per 10 ms frame, float64 (n // 160,)."""
+    x = np.asarray(x16, np.float64)
+    n = len(x) // _FRAME
+    if n == 0:
+        return np.zeros(0)
+    e = np.mean(x[:n * _FRAME].reshape(n, _FRAME) ** 2, axis=1)
+    return 10.0 * np.log10(e + 1e-12)
+
+
+class EnergyGate:
+    """Pauses from the energy: quiet runs of >= ``GATE_MIN_PAUSE_S`` (module doc, step 3).
+
+    The noise floor and the speech peak are tracked over the stretches seen so far (the
+    lowest floor and highest peak of the last two stretches), so a quiet stretch after loud
+    ones still counts as quiet, and a noisy recording's floor rises with its noise.
+    """
+
+    def __init__(self):
+        self._floors, self._peaks = [], []
+
+    def pauses(self, x16: np.ndarray, offset: float) -> list:
+        """Quiet runs of one stretch: [(start_s, end_s)] (file seconds)."""
+        e = frame_energy_db(x16)
+        if len(e) == 0:
+            return []
+        self._floors = (self._floors + [np.percentile(e, FLOOR_PERCENTILE)])[-2:]
+        self._peaks = (self._peaks + [np.percentile(e, PEAK_PERCENTILE)])[-2:]
+        floor, peak = min(self._floors), max(self._peaks)
+        thr = max(floor + GATE_FLOOR_DB, peak - GATE_RELATIVE_DB, GATE_ABSOLUTE_DB)
+        quiet = e < thr
+        runs, k, n = [], 0, len(e)
+        min_len = int(round(GATE_MIN_PAUSE_S * _phones.FRAME_RATE))
+        while k < n:
+            if quiet[k]:
+                j = k
+                while j < n and quiet[j]:
+                    j += 1
+                if j - k >= min_len:
+                    runs.append((offset + k / _phones.FRAME_RATE, offset + j / _phones.FRAME_RATE))
+                k = j
+            else:
+                k += 1
+        return runs
+
+
+def apply_pauses(segments, pauses) -> list:
+    """Segments with the stretches of ``pauses`` [(start_s, end_s)] made ``sil``."""
+    if not pauses:
+        return list(segments)
+    out = []
+    for a, b, p in segments:
+        pieces = [(a, b)]
+        for q0, q1 in pauses:
+            nxt = []
+            for s0, s1 in pieces:
+                if q1 <= s0 or q0 >= s1:
+                    nxt.append((s0, s1))
+                    continue
+                if s0 < q0:
+                    nxt.append((s0, q0))
+                if q1 < s1:
+                    nxt.append((q1, s1))
+            pieces = nxt
+        if p == "sil":
+            out.append((a, b, p))
+            continue
+        t = a
+        for s0, s1 in pieces:
+            if s0 > t:
+                out.append((t, s0, "sil"))
+            out.append((s0, s1, p))
+            t = s1
+        if t < b:
+            out.append((t, b, "sil"))
+    return _phones.merge([s for s in out if s[1] > s[0]])
+
+
+def quietest_cut(x16: np.ndarray, lo: int, hi: int) -> int:
+    """Sample index in [lo, hi) at the centre of the quietest ``CUT_WINDOW_S`` window."""
+    e = frame_energy_db(x16[lo:hi])
+    if len(e) == 0:
+        return hi
+    w = max(1, int(CUT_WINDOW_S * _phones.FRAME_RATE))
+    p = 10 ** (e / 10)
+    if len(p) > w:
+        s = np.convolve(p, np.ones(w) / w, mode="valid")
+        k = int(np.argmin(s)) + w // 2
+    else:
+        k = int(np.argmin(p))
+    return lo + k * _FRAME + _FRAME // 2
+
+
+# ---------------------------------------------------------------------- transcripts
+#: Common English words: a transcript of 6 words or more with none of them, and with words
+#: the dictionary lacks or accented letters, is taken to be in another language.
+_ENGLISH = frozenset("""the a an and or but of to in on at for with from by is are was were be
+been am it its this that these those i you he she we they me him her us them my your his our
+their not no yes do does did have has had will would can could shall should may might must
+what which who how why where when there here so if then than as all some any one just very
+oh okay well up out about into over now""".split())
+
+
+def check_transcript(text, source: str = "transcript") -> list:
+    """The words of a transcript, or a one-line ``TranscriptError``.
+
+    Refused: not a string; no words; words in another script (lts.letters); a transcript that
+    looks like another language written in Latin letters: of 3 words or more with most of
+    them missing from the US English dictionary, or of 6 or more with none of the common
+    English words (``_ENGLISH``) and some accented or unknown word.
+    """
+    from . import lts
+    if not isinstance(text, str):
+        raise TranscriptError(f"{source}: expected the transcript as text, got {type(text).__name__}")
+    for word in text.split():
+        try:
+            lts.letters(word)
+        except FapkitError as exc:
+            raise TranscriptError(f"{source}: {exc}") from None
+    words = _phones.transcript_words(text)
+    if not words:
+        raise TranscriptError(f"{source}: the transcript is empty; expected the words spoken "
+                              "(plain text)")
+    known = _dictionary()
+    oov = [w for w in words if w not in known]
+    accented = [w for w in text.split() if any(ord(c) > 127 and c.isalpha() for c in w)]
+    foreign = (len(words) >= 3 and len(oov) > 0.5 * len(words)) or (
+        len(words) >= 6 and not _ENGLISH.intersection(words) and (oov or accented))
+    if foreign:
+        example = ", ".join(repr(w) for w in (oov or accented)[:3])
+        raise TranscriptError(
+            f"{source}: this does not look like English ({len(oov)} of {len(words)} words not in "
+            f"the US English dictionary, e.g. {example}); the aligner's model is US English - "
+            "give an English transcript, or none")
+    return words
+
+
+_DICT = None
+
+
+def _dictionary() -> frozenset:
+    """The words of pocketsphinx's bundled CMU dictionary (read once)."""
+    global _DICT
+    if _DICT is None:
+        import os
+        path = os.path.join(_phones._model_path(), "cmudict-en-us.dict")
+        with open(path, encoding="utf-8", errors="replace") as f:
+            _DICT = frozenset(line.split(" ", 1)[0].split("(", 1)[0] for line in f if line.strip())
+    return _DICT
+
+
+def read_transcript(path) -> str:
+    """Read a transcript file (Rhubarb's dialog file: plain UTF-8 text; a BOM is allowed).
+
+    Raises
+    ------
+    TranscriptError
+        Not UTF-8 (naming the byte offset), or unreadable.
+    """
+    try:
+        data = open(path, "rb").read()
+    except OSError as exc:
+        raise TranscriptError(f"{path}: cannot read the transcript ({exc.strerror})") from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise TranscriptError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+                              f"{exc.start}); expected a plain UTF-8 transcript") from None
+
+
+class TranscriptAligner:
+    """Phones of stretches from a transcript (module doc, step 2).
+
+    Short files (up to ``ALIGN_WHOLE_S``) are aligned in one piece; for longer ones each
+    stretch takes the transcript words that word recognition of the stretch matches (difflib
+    over the words not yet used), up to the last matched one.
+    """
+
+    def __init__(self, words, recogniser, source="<audio>"):
+        self.words = list(words)
+        self.pos = 0
+        self.rec = recogniser
+        self.source = source
+
+    def stretch(self, pcm, offset: float, final: bool) -> list:
+        n_s = len(pcm) / audio.TARGET_RATE
+        if final:
+            take = self.words[self.pos:]
+        else:
+            take = self._match(pcm)
+        self.pos += len(take)
+        if not take:
+            return self.rec.phones(pcm, offset)
+        segs = self.rec.align(pcm, take, offset)
+        if segs is None:
+            heard = self.rec.words(pcm)
+            warnings.warn(
+                f"{self.source}: the transcript does not fit the audio from {offset:.2f} s to "
+                f"{offset + n_s:.2f} s (words {' '.join(take[:8])}{' ...' if len(take) > 8 else ''}); "
+                f"recognition heard {heard!r} there and its phones are used",
+                AlignmentWarning, stacklevel=5)
+            segs = self.rec.phones(pcm, offset)
+        return segs
+
+    def _match(self, pcm) -> list:
+        import difflib
+        heard = self.rec.words(pcm).split()
+        rest = self.words[self.pos:]
+        if not heard or not rest:
+            return []
+        window = rest[:max(3 * len(heard) + 10, 20)]
+        m = difflib.SequenceMatcher(a=heard, b=window, autojunk=False)
+        last = -1
+        for blk in m.get_matching_blocks():
+            if blk.size:
+                last = blk.b + blk.size - 1
+        if last < 0:
+            # nothing matched: as many words as recognition heard (the best guess)
+            return window[:len(heard)]
+        return window[:last + 1]
+
+
+# ---------------------------------------------------------------------- estimator
+class PhoneticToFap:
+    """The phonetic estimator in a stream: ``feed`` 16 kHz audio, get frames (arrays) back.
+
+    Frames come once the stretch after them is decoded, so latency is up to
+    ``MAX_STRETCH_S``: this is the whole-file method; ``SpeechToFap`` (the network) is the
+    streaming one.
+
+    Parameters
+    ----------
+    fps : float
+        Output frame rate.
+    text : str, optional
+        Transcript (plain text): aligned instead of recognised.
+    visemes : bool
+        Also emit FAP 1.
+    recogniser : phones.Recogniser, optional
+        Reuse decoders across files (they take ~0.2-1 s to load).
+    source : str
+        Name used in warnings.
+    max_stretch_s : float
+        Longest stretch handed to pocketsphinx (s).
+    """
+
+    def __init__(self, fps: float = 30.0, *, text=None, visemes: bool = True, recogniser=None,
+                 source: str = "<audio>", max_stretch_s: float = MAX_STRETCH_S, total_s=None):
+        self.fps = float(fps)
+        if not self.fps > 0:
+            raise FapkitError(f"fps must be > 0, got {fps}")
+        self.visemes = bool(visemes)
+        self.rec = recogniser if recogniser is not None else _phones.Recogniser(METHOD)
+        self.rec.reset()            # the same file gives the same frames whatever came before
+        self.source = source
+        self.max_len = int(max_stretch_s * audio.TARGET_RATE)
+        self.min_len = int(min(MIN_STRETCH_S, 0.5 * max_stretch_s) * audio.TARGET_RATE)
+        self.gate = EnergyGate()
+        self.aligner = None
+        self.whole = False
+        if text is not None:
+            words = check_transcript(text, "transcript")
+            self.aligner = TranscriptAligner(words, self.rec, source)
+            # a short file is aligned in one piece: keep it whole when its length is known
+            self.whole = total_s is not None and total_s <= ALIGN_WHOLE_S
+            if self.whole:
+                self.max_len = int(ALIGN_WHOLE_S * audio.TARGET_RATE) + 1
+        self._buf = np.zeros(0, np.float32)
+        self._buf0 = 0                 # sample index of _buf[0]
+        self._segs = []                # segments not yet behind every emitted frame
+        self._decoded = 0              # samples decoded so far
+        self._n_out = 0                # frames emitted
+        self._done = False
+        self.n_samples = 0
+        self.collect = None            # a list: every segment is also kept there
+        self.mask = output_mask(self.visemes)
+
+    # ------------------------------------------------------------------ stretches
+    def _decode(self, pcm: np.ndarray, offset: float, final: bool) -> None:
+        if self.aligner is not None:
+            segs = self.aligner.stretch(pcm, offset, final)
+        else:
+            segs = self.rec.phones(pcm, offset)
+        segs = apply_pauses(segs, self.gate.pauses(pcm, offset))
+        self._segs.extend(segs)
+        if self.collect is not None:
+            self.collect.extend(segs)
+        self._decoded += len(pcm)
+
+    def _cut_ready(self, final: bool) -> None:
+        while len(self._buf) >= self.max_len or (final and len(self._buf)):
+            if final and len(self._buf) < self.max_len:
+                cut = len(self._buf)
+            else:
+                cut = quietest_cut(self._buf, self.min_len, self.max_len)
+            pcm, self._buf = self._buf[:cut], self._buf[cut:]
+            offset = self._buf0 / audio.TARGET_RATE
+            self._buf0 += cut
+            self._decode(pcm, offset, final and not len(self._buf))
+
+    # ------------------------------------------------------------------ frames
+    def _emit(self, final: bool) -> tuple:
+        n_total = features_n_blocks(self.n_samples, self.fps) if final else None
+        b = None
+        # frames whose neighbourhood (REACH_S) is decoded
+        horizon = self._decoded / audio.TARGET_RATE - (0.0 if final else HORIZON_S)
+        k0 = self._n_out
+        if final:
+            k1 = n_total
+        else:
+            k1 = k0
+            per = audio.TARGET_RATE / self.fps
+            k1 = max(k0, int((horizon * audio.TARGET_RATE) / per) - 1)
+        if k1 <= k0:
+            return _empty()
+        b = features.block_boundaries(k0, k1, self.fps, audio.TARGET_RATE)
+        t = 0.5 * (b[:-1] + b[1:]) / audio.TARGET_RATE
+        if not final:
+            keep = t < horizon
+            t = t[keep]
+            k1 = k0 + len(t)
+            if k1 <= k0:
+                return _empty()
+        values, fap1 = fap_frames(self._segs, t, self.visemes)
+        self._n_out = k1
+        # drop the segments out of reach of every later frame
+        t_next = t[-1] if len(t) else 0.0
+        self._segs = [s for s in self._segs if s[1] > t_next - REACH_S - 0.05]
+        return np.arange(k0, k1, dtype=np.int64), values, fap1
+
+    # ------------------------------------------------------------------ API
+    def feed_arrays(self, x16) -> tuple:
+        """Push mono 16 kHz samples (float, full scale +-1); returns the frames now final:
+        frame numbers int64 (k,), values int32 (k, 68) FAPU (``mask`` says which FAPs are
+        sent), FAP 1 fields int32 (k, 4)."""
+        if self._done:
+            raise FapkitError("PhoneticToFap: feed after flush; make a new estimator")
+        x = np.asarray(x16, np.float32).reshape(-1)
+        self.n_samples += len(x)
+        self._buf = np.concatenate([self._buf, x]) if len(self._buf) else x.copy()
+        self._cut_ready(final=False)
+        return self._emit(final=False)
+
+    def flush_arrays(self) -> tuple:
+        """End of input: the remaining frames (see ``feed_arrays``)."""
+        if self._done:
+            raise FapkitError("PhoneticToFap: flush called twice")
+        self._done = True
+        self._cut_ready(final=True)
+        return self._emit(final=True)
+
+
+def output_mask(visemes: bool = True) -> np.ndarray:
+    """The FAPs the estimator sends, bool (68,): ``OUTPUT_FAPS`` (and FAP 1)."""
+    m = np.zeros(spec.NUM_FAPS, bool)
+    m[[spec.fap(n).index for n in OUTPUT_FAPS]] = True
+    if visemes:
+        m[spec.fap(1).index] = True
+    return m
+
+
+def fap_frames(segments, times, visemes: bool = True) -> tuple:
+    """FAPs from phone segments at frame times (module doc, step 4).
+
+    Parameters
+    ----------
+    segments : list of (start_s, end_s, phone)
+        Phones (ARPAbet as visemes.PHONE_VISEMES knows them; ``sil``/``pau`` for pauses)
+        covering at least the neighbourhood (0.3 s) of ``times``.
+    times : ndarray, float (n,), seconds
+    visemes : bool
+        Compute FAP 1 (else zeros).
+
+    Returns
+    -------
+    values : ndarray, int32 (n, 68)
+        FAPU; the columns of ``OUTPUT_FAPS`` set, limited to each FAP's typical range.
+    fap1 : ndarray, int32 (n, 4)
+        viseme_select1, viseme_select2, viseme_blend, viseme_def.
+    """
+    t = np.asarray(times, np.float64)
+    segs = vis.phones_to_visemes(segments) if segments else []
+    mouth_n, _ = vis.viseme_trajectories(segs, t, reach=REACH_S)
+    mouth = mouth_n * _MOUTH_SCALE
+    lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S)
+    vals = np.clip(np.concatenate([mouth, lips], axis=1), _LO, _HI)
+    values = np.zeros((len(t), spec.NUM_FAPS), np.int32)
+    values[:, _COLS] = np.rint(vals).astype(np.int32)
+    fap1 = vis.fap1_from_segments(segs, t, reach=REACH_S) if visemes else np.zeros((len(t), 4), np.int32)
+    return values, fap1
+
+
+def segments_to_fap(segments, n_samples16: int, fps: float = 30.0, visemes: bool = True,
+                    name: str = "phonetic") -> FapSequence:
+    """A FapSequence from phone segments for audio of ``n_samples16`` samples at 16 kHz: one
+    frame per complete block of 1/fps s, at the block centres (``fap_frames``)."""
+    n = features_n_blocks(int(n_samples16), fps)
+    b = features.block_boundaries(0, n, fps, audio.TARGET_RATE)
+    values, fap1 = fap_frames(segments, 0.5 * (b[:-1] + b[1:]) / audio.TARGET_RATE, visemes)
+    return FapSequence(fps, np.arange(n), np.tile(output_mask(visemes), (n, 1)), values, fap1,
+                       None, name)
+
+
+_MOUTH_SCALE = normalization_scale()[[spec.fap(n).index for n in MOUTH_FAPS]]
+_COLS = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
+_LO = np.array([spec.fap(n).typical_min for n in OUTPUT_FAPS], np.float64)
+_HI = np.array([spec.fap(n).typical_max for n in OUTPUT_FAPS], np.float64)
+
+
+def features_n_blocks(n_samples16: int, fps: float) -> int:
+    """Complete blocks of 1/fps s in ``n_samples16`` samples (as corpus.n_blocks)."""
+    from .corpus import n_blocks
+    return n_blocks(n_samples16, fps)
+
+
+def _empty() -> tuple:
+    return (np.zeros(0, np.int64), np.zeros((0, spec.NUM_FAPS), np.int32),
+            np.zeros((0, 4), np.int32))
+
+
+#: Seconds of audio pushed through the estimator at a time by ``phonetic_to_fap``.
+FEED_S = 10.0
+
+
+def phone_segments(samples, rate, *, text=None, recogniser=None) -> list:
+    """Phone segments of a recording, after the pause gate; recognised, or aligned to ``text``.
+
+    Parameters
+    ----------
+    samples : array_like, float (n,) or (n, channels); rate : int (Hz)
+    text : str, optional
+    recogniser : phones.Recogniser, optional
+
+    Returns
+    -------
+    list of (start_s, end_s, phone)
+        Seconds from the start; phones as phones.py names them (``sil`` in pauses).
+    """
+    x16 = _prepare(samples, rate, "phone_segments")
+    est = PhoneticToFap(text=text, recogniser=recogniser, total_s=len(x16) / audio.TARGET_RATE)
+    est.collect = []
+    step = int(FEED_S * audio.TARGET_RATE)
+    for i in range(0, len(x16), step):
+        est.feed_arrays(x16[i:i + step])
+    est.flush_arrays()
+    return _phones.merge(est.collect)
+
+
+def _prepare(samples, rate, what) -> np.ndarray:
+    """float32 mono (n,) at 16 kHz from samples (n,) / (n, ch) at ``rate``."""
+    if rate is None:
+        raise FapkitError(f"{what}: pass rate= (Hz) with the samples")
+    x = audio.mix_to_mono(np.asarray(samples), source="<array>")
+    x = audio.check_samples(x, source="<array>")
+    rate = audio.check_rate(rate, source="<array>")
+    if rate != audio.TARGET_RATE:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AudioWarning)
+            x = audio.resample(x, rate, audio.TARGET_RATE, source="<array>")
+    return x
+
+
+def phonetic_to_fap(samples, rate, *, fps: float = 30.0, text=None, progress: bool = False,
+                    visemes: bool = True, recogniser=None) -> FapSequence:
+    """Estimate FAPs from speech by phone recognition (or transcript alignment) and visemes.
+
+    Parameters
+    ----------
+    samples : array_like, float (n,) or (n, channels)
+        Speech, full scale +-1 (channels are averaged).
+    rate : int
+        Sample rate in Hz (resampled to 16 kHz).
+    fps : float
+        Output frame rate.
+    text : str, optional
+        What was said (plain text, US English): force-aligned instead of recognised.
+    progress : bool
+        Show a progress bar (tqdm, stderr).
+    visemes : bool
+        Also write FAP 1 (viseme_select1/2, blend).
+    recogniser : phones.Recogniser, optional
+        Decoders to reuse across calls.
+
+    Returns
+    -------
+    FapSequence
+        One frame per complete block of 1/fps s: FAPs 3, 6, 7, 12, 13 and the lip FAPs
+        ``visemes.LIP_FAPS`` (4, 5, 8-11, 16, 17, 51, 52, 55-58) in FAPU (MNS, MW), neutral (0)
+        in pauses, and FAP 1.
+
+    Raises
+    ------
+    FapkitError
+        Bad samples or rate; audio shorter than one block.
+    TranscriptError
+        An empty transcript, or one not in English.
+
+    Warns
+    -----
+    AlignmentWarning
+        The transcript did not fit a stretch (named by its time span); recognition was used.
+    """
+    x16 = _prepare(samples, rate, "phonetic_to_fap")
+    total = len(x16) / audio.TARGET_RATE
+    est = PhoneticToFap(fps, text=text, visemes=visemes, recogniser=recogniser,
+                        source="<array>", total_s=total)
+    parts = []
+    step = int(FEED_S * audio.TARGET_RATE)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=round(total, 1), unit="s", desc="phonetic", file=sys.stderr)
+    try:
+        for i in range(0, len(x16), step):
+            parts.append(est.feed_arrays(x16[i:i + step]))
+            if bar is not None:
+                bar.update(round(min(step, len(x16) - i) / audio.TARGET_RATE, 1))
+        parts.append(est.flush_arrays())
+    finally:
+        if bar is not None:
+            bar.close()
+    numbers = np.concatenate([p[0] for p in parts])
+    if len(numbers) == 0:
+        raise FapkitError(f"<array>: audio shorter than one block of 1/{fps:g} s; nothing to "
+                          "estimate")
+    values = np.concatenate([p[1] for p in parts])
+    fap1 = np.concatenate([p[2] for p in parts])
+    mask = np.tile(est.mask, (len(numbers), 1))
+    return FapSequence(fps, numbers, mask, values, fap1, None, "phonetic")
