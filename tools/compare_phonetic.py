@@ -11,7 +11,9 @@ clip and prints per set:
   (``ph``), and whose viseme does (``vis``);
 * ``r``: Pearson r of open_jaw against the reference trajectory (the same coarticulation from
   the reference phones, corpus.targets_for), clips concatenated;
+* ``r/clip``: the same, per clip, mean over the clips (tools/eval_speech.py's headline);
 * ``pause``: frames inside reference pauses of >= 150 ms with open_jaw < 5 % of the clip's peak;
+  ``open``: frames inside reference phones with open_jaw >= 5 % of the peak;
 * ``pbm``: /p b m/ closed at the phone centre: the inner-lip gap (FP 2.2 - 2.3) of the generic
   head deformed with the frame's FAPs within 20 % of neutral -> the clip's 95th percentile gap;
 * ``xRT``: audio seconds per CPU second of estimation (one decoder set reused, start-up excluded;
@@ -113,6 +115,10 @@ def score_clip(x16, ref_segs, seq, segs) -> dict:
             inside |= (t >= a) & (t < b)
     peak = est.max() if est.max() > 0 else 1.0
     quiet = est < 0.05 * peak
+    speech = np.zeros(n, bool)
+    for a, b, p in ref_segs:
+        if p not in ("pau", "sil"):
+            speech |= (t >= a) & (t < b)
     # phones at 10 ms
     n10 = len(x16) // 160
     rl, el = frame_labels(ref_segs, n10), frame_labels(segs, n10)
@@ -127,6 +133,8 @@ def score_clip(x16, ref_segs, seq, segs) -> dict:
         p95 = np.percentile(g, 95)
         closed = int(np.sum(g[rows] <= 0.2 * p95)) if p95 > 0 else len(rows)
     return {"est": est, "ref": ref, "pause_n": int(inside.sum()), "pause_ok": int((quiet & inside).sum()),
+            "speech_n": int(speech.sum()), "speech_ok": int((~quiet & speech).sum()),
+            "r_clip": float(np.corrcoef(est, ref)[0, 1]) if est.std() > 0 and ref.std() > 0 else np.nan,
             "n10": n10, "ph_ok": ph_ok, "vis_ok": vis_ok, "pbm_n": len(rows), "pbm_ok": closed}
 
 
@@ -135,8 +143,8 @@ def run(d: Path, variant: str, max_clips: int, closure: bool) -> dict:
     method = "allphone" if name == "text" else name
     rec = phones.Recogniser(method, **kw)
     rec.recogniser                  # start-up outside the timing
-    tot = {"est": [], "ref": [], "pause_n": 0, "pause_ok": 0, "n10": 0, "ph_ok": 0, "vis_ok": 0,
-           "pbm_n": 0, "pbm_ok": 0}
+    tot = {"est": [], "ref": [], "r_clip": [], "pause_n": 0, "pause_ok": 0, "speech_n": 0,
+           "speech_ok": 0, "n10": 0, "ph_ok": 0, "vis_ok": 0, "pbm_n": 0, "pbm_ok": 0}
     seconds, spent, warned = 0.0, 0.0, 0
     for stem, wav, ref_segs, text in clips(d, max_clips):
         x16 = corpus.load_wav16(wav)
@@ -168,7 +176,8 @@ def run(d: Path, variant: str, max_clips: int, closure: bool) -> dict:
     est, ref = np.concatenate(tot["est"]), np.concatenate(tot["ref"])
     return {"variant": variant, "clips": len(tot["est"]), "minutes": seconds / 60,
             "ph": tot["ph_ok"] / max(1, tot["n10"]), "vis": tot["vis_ok"] / max(1, tot["n10"]),
-            "r": float(np.corrcoef(est, ref)[0, 1]),
+            "r": float(np.corrcoef(est, ref)[0, 1]), "r_clip": float(np.nanmean(tot["r_clip"])),
+            "open": tot["speech_ok"] / max(1, tot["speech_n"]),
             "pause": tot["pause_ok"] / max(1, tot["pause_n"]), "pause_n": tot["pause_n"],
             "pbm": tot["pbm_ok"] / max(1, tot["pbm_n"]), "pbm_n": tot["pbm_n"],
             "xrt": seconds / max(spent, 1e-9), "warnings": warned}
@@ -179,16 +188,21 @@ def main(argv=None) -> int:
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--variants", nargs="+", default=["allphone", "words", "text"])
     ap.add_argument("--max-clips", type=int, default=0, help="at most this many clips per set (0: all)")
+    ap.add_argument("--gate", help="energy gate FLOOR_DB,MIN_PAUSE_S (phonetic.GATE_FLOOR_DB, "
+                    "GATE_MIN_PAUSE_S; 0,1e9 turns it off)")
     ap.add_argument("--no-lips", action="store_true",
                     help="score /p b m/ on the five mouth FAPs only (lip FAPs zeroed)")
     args = ap.parse_args(argv)
+    if args.gate:
+        phonetic.GATE_FLOOR_DB, phonetic.GATE_MIN_PAUSE_S = (float(v) for v in args.gate.split(","))
     print(f"{'set':<22} {'variant':<34} {'clips':>5} {'min':>5} {'ph':>5} {'vis':>5} {'r':>5} "
-          f"{'pause':>11} {'pbm':>11} {'xRT':>6} {'warn':>4}")
+          f"{'r/clip':>6} {'pause':>11} {'open':>5} {'pbm':>11} {'xRT':>6} {'warn':>4}")
     for d in args.dirs:
         for v in args.variants:
             m = run(d, v, args.max_clips, not args.no_lips)
             print(f"{d.name:<22} {v:<34} {m['clips']:>5} {m['minutes']:>5.1f} {m['ph']:>5.2f} "
-                  f"{m['vis']:>5.2f} {m['r']:>5.2f} {m['pause']:>5.0%} ({m['pause_n']:>4}) "
+                  f"{m['vis']:>5.2f} {m['r']:>5.2f} {m['r_clip']:>6.2f} {m['pause']:>5.0%} ({m['pause_n']:>4}) "
+                  f"{m['open']:>5.0%} "
                   f"{m['pbm']:>5.0%} ({m['pbm_n']:>3}) {m['xrt']:>6.1f} {m['warnings']:>4}",
                   flush=True)
     return 0

@@ -168,8 +168,8 @@ def quietest_cut(x16: np.ndarray, lo: int, hi: int) -> int:
 
 
 # ---------------------------------------------------------------------- transcripts
-#: Common English words: a transcript of 6 words or more with none of them, and with words
-#: the dictionary lacks or accented letters, is taken to be in another language.
+#: Common English words: a transcript of 6 words or more with none of them and with accented
+#: letters is taken to be in another language (an English list of names has no accents).
 _ENGLISH = frozenset("""the a an and or but of to in on at for with from by is are was were be
 been am it its this that these those i you he she we they me him her us them my your his our
 their not no yes do does did have has had will would can could shall should may might must
@@ -183,7 +183,7 @@ def check_transcript(text, source: str = "transcript") -> list:
     Refused: not a string; no words; words in another script (lts.letters); a transcript that
     looks like another language written in Latin letters: of 3 words or more with most of
     them missing from the US English dictionary, or of 6 or more with none of the common
-    English words (``_ENGLISH``) and some accented or unknown word.
+    English words (``_ENGLISH``) and some accented letter.
     """
     from . import lts
     if not isinstance(text, str):
@@ -201,7 +201,7 @@ def check_transcript(text, source: str = "transcript") -> list:
     oov = [w for w in words if w not in known]
     accented = [w for w in text.split() if any(ord(c) > 127 and c.isalpha() for c in w)]
     foreign = (len(words) >= 3 and len(oov) > 0.5 * len(words)) or (
-        len(words) >= 6 and not _ENGLISH.intersection(words) and (oov or accented))
+        len(words) >= 6 and not _ENGLISH.intersection(words) and accented)
     if foreign:
         example = ", ".join(repr(w) for w in (oov or accented)[:3])
         raise TranscriptError(

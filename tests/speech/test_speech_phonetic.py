@@ -257,7 +257,7 @@ def test_memory_is_flat_in_the_length(rec):
     ("", "empty"), ("  ...  42 ", "empty"),
     ("Дом на холме стоит", "not written in Latin letters"),
     ("ich habe keine Ahnung wovon du sprichst", "does not look like English"),
-    ("le chat noir mange une souris grise", "does not look like English"),
+    ("Le garçon mange une pomme près de la fenêtre", "does not look like English"),
 ])
 def test_bad_transcripts_raise_one_clear_line(text, match):
     with pytest.raises(TranscriptError, match=match) as e:
