@@ -206,6 +206,26 @@ def get_bits(buf, nbits, pos, n):
 
 # --------------------------------------------------------------------------- encoder
 @njit(cache=True)
+def _emit(buf, pos, zeros, bit, pending):
+    """The encoder's output of ``bit`` and then ``pending`` opposite bits, each through the
+    stuffing layer (a 1 before the next bit once STUFF_ZEROS zeros have gone out in a row);
+    the inverse of the decoder's ``_next_bit``. Returns (pos, zeros)."""
+    for k in range(pending + 1):
+        out = bit if k == 0 else 1 - bit
+        if zeros >= STUFF_ZEROS:
+            buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
+            pos += 1
+            zeros = 0
+        if out:
+            buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
+            zeros = 0
+        else:
+            zeros += 1
+        pos += 1
+    return pos, zeros
+
+
+@njit(cache=True)
 def encode_segment(buf, pos, freq, tree, total, base, model_ids, symbols):
     """Arithmetic-code one segment (coder reset, symbols, flush) at bit ``pos``.
 
@@ -258,38 +278,13 @@ def encode_segment(buf, pos, freq, tree, total, base, model_ids, symbols):
                 continue
             else:
                 break
-            # emit bit, then `pending` opposite bits, each through the stuffing layer
-            for k in range(pending + 1):
-                b = bit if k == 0 else 1 - bit
-                if zeros >= STUFF_ZEROS:
-                    buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
-                    pos += 1
-                    zeros = 0
-                if b:
-                    buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
-                    zeros = 0
-                else:
-                    zeros += 1
-                pos += 1
+            pos, zeros = _emit(buf, pos, zeros, bit, pending)
             pending = 0
             low = 2 * low
             high = 2 * high + 1
         _update(freq, tree, total, base, m, s)
     # flush: one more pending bit, then 0 if low < Q1 else 1
-    pending += 1
-    bit = 0 if low < Q1 else 1
-    for k in range(pending + 1):
-        b = bit if k == 0 else 1 - bit
-        if zeros >= STUFF_ZEROS:
-            buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
-            pos += 1
-            zeros = 0
-        if b:
-            buf[pos >> 3] |= np.uint8(128 >> (pos & 7))
-            zeros = 0
-        else:
-            zeros += 1
-        pos += 1
+    pos, zeros = _emit(buf, pos, zeros, 0 if low < Q1 else 1, pending + 1)
     return pos
 
 
