@@ -1,4 +1,4 @@
-"""Benchmark of the binary FBA codec (fapkit/io/fba.py): bit rates, errors, speed.
+"""Benchmark of the binary FBA codec (fapkit/io/fba/): bit rates, errors, speed.
 
 For every stream in ../shared/fap_corpus/*.fap (read with fapkit.read) and for synthetic
 68-FAP streams, prints per fap_quant 1, 2, 4, 8, 16, 31:

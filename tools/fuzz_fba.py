@@ -135,16 +135,24 @@ def atheris_mode(argv) -> int:
                 f.write(data)
         argv.append(folder)
         print(f"corpus: {folder} ({len(seed_corpus())} seed streams)", file=sys.stderr)
-    # Coverage feedback for the Python parts of the decoder. Only fba.py's own functions and
-    # methods are instrumented: instrumenting numba-compiled functions breaks their compilation.
+    # Coverage feedback for the Python parts of the decoder. Only the fba package's own
+    # functions and methods are instrumented: instrumenting numba-compiled functions breaks
+    # their compilation.
     import types
-    for name, obj in list(vars(fba).items()):
-        if isinstance(obj, types.FunctionType) and obj.__module__ == fba.__name__:
-            setattr(fba, name, atheris.instrument_func(obj))
-        elif isinstance(obj, type) and obj.__module__ == fba.__name__:
-            for attr, fn in list(vars(obj).items()):
-                if isinstance(fn, types.FunctionType):
-                    setattr(obj, attr, atheris.instrument_func(fn))
+
+    from fapkit.io.fba import _decode, _plan, _syntax
+    mods = (_decode, _plan, _syntax)
+    own = {m.__name__ for m in mods}
+    done = {}   # function -> instrumented, so a name imported into another module gets it too
+    for mod in mods:
+        for name, obj in list(vars(mod).items()):
+            if isinstance(obj, types.FunctionType) and obj.__module__ in own:
+                done.setdefault(obj, atheris.instrument_func(obj))
+                setattr(mod, name, done[obj])
+            elif isinstance(obj, type) and obj.__module__ == mod.__name__:
+                for attr, fn in list(vars(obj).items()):
+                    if isinstance(fn, types.FunctionType):
+                        setattr(obj, attr, atheris.instrument_func(fn))
     atheris.Setup([sys.argv[0]] + argv, one)
     atheris.Fuzz()
     return 0

@@ -1,4 +1,4 @@
-"""The binary FBA bitstream (fapkit/io/fba.py): fixtures, round trips, errors, fuzz."""
+"""The binary FBA bitstream (fapkit/io/fba/): fixtures, round trips, errors, fuzz."""
 import io
 import math
 import warnings

@@ -2,7 +2,7 @@
 
 The writer below is written from spec/fba-bitstream.md alone, with strings of '0'/'1', Python
 ints and the reference arithmetic coder of test_arith.py; it shares no code with
-fapkit/io/fba.py. It can write things fapkit's encoder never does (a start code before
+the fapkit/io/fba package. It can write things fapkit's encoder never does (a start code before
 P-planes, mask type 2, I-planes without frame rate, arbitrary subsets of new bounds), so the
 decoder is checked on those too. In the other direction, fapkit's encoder with
 ``bounds="max"`` follows the same fixed policy as the writer and must match it byte for byte.

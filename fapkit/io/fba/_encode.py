@@ -239,8 +239,8 @@ class FbaEncoder(OutputWriter):
         # steps (with fap_quant 0: |x| <= 1860 FAPU). P-planes could drift further, but then
         # whether a stream can be written would depend on where I-planes fall; the rule is
         # the same for every plane (spec/fba-bitstream.md, Decisions).
-        fq = self.fap_quant
-        limit = _plan.symbol_limit(fq)
+        fap_quant = self.fap_quant
+        limit = _plan.symbol_limit(fap_quant)
         top = limit * self._qstep_all + (self._qstep_all - 1) // 2   # largest |x| with |q(x)| <= limit
         top[:FIRST_LOW_COLUMN] = np.iinfo(np.int64).max
         bad = np.abs(vals) > top[None, :]
@@ -250,10 +250,10 @@ class FbaEncoder(OutputWriter):
             unit = f.unit or "FAPU"
             raise FapRangeError(
                 f"FAP {f.number} ({f.name}) at frame {fn[r]}: value {vals[r, c]} {unit} cannot be "
-                f"sent at fap_quant {fq}: the bitstream carries at most +-{top[c]} {unit} for this "
+                f"sent at fap_quant {fap_quant}: the bitstream carries at most +-{top[c]} {unit} for this "
                 f"FAP ({limit} steps of {self._qstep_all[c]})"
                 + (f" (lossless mode sends FAPU values within +-{spec.MAX_BOUND_STEPS}; use "
-                   "fap_quant >= 1)" if fq == 0 else ""))
+                   "fap_quant >= 1)" if fap_quant == 0 else ""))
 
     def _fill_gaps(self, fn, mask, vals, vis, exp):
         # Baseline behaviour ("no skip"): every missing frame number is sent as a copy of
@@ -295,11 +295,11 @@ class FbaEncoder(OutputWriter):
 
     # ---------------------------------------------------------------- one I-plane period
     def _encode_period(self, fn, mask, vals, vis, exp, same_mask, i):
-        fq = self.fap_quant
+        fap_quant = self.fap_quant
         mask_row = mask[i]
         cols = np.flatnonzero(mask_row[FIRST_LOW_COLUMN:]) + FIRST_LOW_COLUMN
         qs = self._qstep_all[cols]
-        limit = _plan.symbol_limit(fq)
+        limit = _plan.symbol_limit(fap_quant)
         q_i = quantise(vals[i, cols], qs)
         prev = q_i * qs
         recs = [prev]
@@ -319,7 +319,7 @@ class FbaEncoder(OutputWriter):
         q_p = np.stack(residuals) if residuals else np.zeros((0, len(cols)), np.int64)
         bounds_sends = None
         if self.rdo is not None and len(q_p) and len(cols):
-            q_p, rec_p, bounds_sends = _plan.rdo_period(fq, self.rdo, self._choose_bounds, cols, qs,
+            q_p, rec_p, bounds_sends = _plan.rdo_period(fap_quant, self.rdo, self._choose_bounds, cols, qs,
                                                         q_i, vals[i + 1:j, cols], q_p, limit)
             j = i + 1 + len(q_p)
             rec = np.concatenate([rec[:1], rec_p])
@@ -343,7 +343,7 @@ class FbaEncoder(OutputWriter):
         if bounds_sends is None:
             bounds_sends = self._choose_bounds(cols, q_i, q_p)
         *bounds, sends = bounds_sends
-        period = Period(fq, mask_row.copy(), *bounds)
+        period = Period(fap_quant, mask_row.copy(), *bounds)
         self._write_planes(fn, vis, exp, i, j, period, q_i, q_p, hl, bounds, sends)
         if self._keep:
             self.reconstruction.append((fn[i:j], mask_row, cols, rec,
@@ -490,9 +490,9 @@ def _pick_quant(seq, bitrate, **kw):
     if dur <= 0:
         return 1
 
-    def rate(fq):
+    def rate(candidate):
         buf = io.BytesIO()
-        _encode_with(seq, buf, fq, **kw)
+        _encode_with(seq, buf, candidate, **kw)
         return len(buf.getvalue()) * 8 / dur
 
     lo, hi = 1, MAX_FAP_QUANT
@@ -548,9 +548,9 @@ def encode_fba(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None, 
     """
     kw = dict(i_interval=i_interval, time_code=time_code, suggested_gender=suggested_gender,
               bounds=bounds, gaps=gaps, rdo=rdo)
-    fq = _resolve_quant(seq, fap_quant, bitrate, kw)
+    quant = _resolve_quant(seq, fap_quant, bitrate, kw)
     out = io.BytesIO()
-    _encode_with(seq, out, fq, **kw)
+    _encode_with(seq, out, quant, **kw)
     return out.getvalue()
 
 
@@ -571,8 +571,8 @@ def reconstruct(seq: FapSequence, fap_quant=None, i_interval=None, bitrate=None,
     """
     kw = dict(i_interval=i_interval, time_code=time_code, suggested_gender=suggested_gender,
               bounds=bounds, gaps=gaps, rdo=rdo)
-    fq = _resolve_quant(seq, fap_quant, bitrate, kw)
-    enc = _encode_with(seq, io.BytesIO(), fq, keep=True, **kw)
+    quant = _resolve_quant(seq, fap_quant, bitrate, kw)
+    enc = _encode_with(seq, io.BytesIO(), quant, keep=True, **kw)
     parts = []
     for fn, mask_row, cols, rec, vis_rec, exp_rec, vis, exp in enc.reconstruction:
         n = len(fn)
