@@ -34,21 +34,28 @@ of each FAP, so every FAP counts the same in its own steps).
 quantiser for anger.fap at fap_quant 8 (a dynamic programme over I-plane positions; see
 ``floor``).
 
+``--against ROOT``: only the speed section, for this checkout and the one at ROOT side by side
+(alternating runs in one session, best of ``--repeat``; e.g. ``--against /work/main``).
+
 Usage: python tools/bench_codec.py [--corpus DIR] [--quick] [--floor] [--no-rd] [--plot FILE.png]
+       python tools/bench_codec.py --against ROOT [--repeat N]
 """
 from __future__ import annotations
 
 import argparse
 import glob
+import hashlib
 import io
 import os
+import subprocess
 import sys
 import time
 import warnings
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+if "fapkit" not in sys.modules:   # a --against worker has already imported the other tree's
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import fapkit  # noqa: E402
 from fapkit import FapSequence, spec  # noqa: E402
@@ -496,19 +503,23 @@ def rd_plot(curves, path):
     print(f"  RD plot written to {path}")
 
 
+#: The speed section's encoder settings.
+SPEED_CONFIGS = (("fap_quant 1", dict(fap_quant=1)), ("fap_quant 8", dict(fap_quant=8)),
+                 ("fap_quant 8, i_interval 25", dict(fap_quant=8, i_interval=25)),
+                 ("fap_quant 8, rdo 0.02", dict(fap_quant=8, rdo=0.02)),
+                 ("fap_quant 8, rdo 0.2", dict(fap_quant=8, rdo=0.2)),
+                 ("fap_quant 1, rdo 0.02", dict(fap_quant=1, rdo=0.02)),
+                 ("fq 8, i_interval 25, rdo 0.02", dict(fap_quant=8, i_interval=25, rdo=0.02)),
+                 ("baseline fap_quant 8", dict(fap_quant=8, bounds="max", gaps="hold")),
+                 ("baseline fap_quant 1", dict(fap_quant=1, bounds="max", gaps="hold")))
+
+
 def speed(repeat=3, n=3000):
     seq = synthetic(n, 30.0, seed=1, hl=False)
     print(f"\nspeed: {n} frames at 30 fps, 66 low-level FAPs (best of {repeat}; 2 shared cores)")
     print(f"  {'config':<29} {'encode f/s':>11} {'decode f/s':>11} {'x real time':>12} {'bit/s':>8}")
     fba.decode_fba(fba.encode_fba(seq[:10]))   # compile / load the numba cache
-    for label, kw in (("fap_quant 1", dict(fap_quant=1)), ("fap_quant 8", dict(fap_quant=8)),
-                      ("fap_quant 8, i_interval 25", dict(fap_quant=8, i_interval=25)),
-                      ("fap_quant 8, rdo 0.02", dict(fap_quant=8, rdo=0.02)),
-                      ("fap_quant 8, rdo 0.2", dict(fap_quant=8, rdo=0.2)),
-                      ("fap_quant 1, rdo 0.02", dict(fap_quant=1, rdo=0.02)),
-                      ("fq 8, i_interval 25, rdo 0.02", dict(fap_quant=8, i_interval=25, rdo=0.02)),
-                      ("baseline fap_quant 8", dict(fap_quant=8, bounds="max", gaps="hold")),
-                      ("baseline fap_quant 1", dict(fap_quant=1, bounds="max", gaps="hold"))):
+    for label, kw in SPEED_CONFIGS:
         te, td = [], []
         for _ in range(repeat):
             t0 = time.perf_counter()
@@ -538,6 +549,66 @@ def speed(repeat=3, n=3000):
           f"{res['pure Python']:.0f} symbols/s (x{res['numba'] / res['pure Python']:.0f})")
 
 
+
+# --------------------------------------------------------------------------- side by side
+# ``--against ROOT``: the speed section for this checkout and another one (e.g. main) at once.
+# One worker process per checkout; the timed runs alternate between them config by config, so
+# both see the same load on a shared machine, and the best of ``repeat`` is kept for each.
+_WORKER = """
+import runpy, sys
+sys.path.insert(0, sys.argv[1])
+import fapkit
+runpy.run_path(sys.argv[2], run_name="bench_codec_worker")["_speed_worker"](int(sys.argv[3]))
+"""
+
+
+def _speed_worker(n):
+    """Serve timed runs on stdin: a config index in, 'encode_s decode_s sha1' out."""
+    seq = synthetic(n, 30.0, seed=1, hl=False)
+    fba.decode_fba(fba.encode_fba(seq[:10]))   # compile / load the numba cache
+    print("ready", os.path.dirname(os.path.dirname(fapkit.__file__)), flush=True)
+    for line in sys.stdin:
+        kw = SPEED_CONFIGS[int(line)][1]
+        t0 = time.perf_counter()
+        data = fba.encode_fba(seq, **kw)
+        t1 = time.perf_counter()
+        fba.decode_fba(data)
+        t2 = time.perf_counter()
+        print(t1 - t0, t2 - t1, hashlib.sha1(data).hexdigest(), flush=True)
+
+
+def speed_against(other, repeat=15, n=3000):
+    """Encode/decode frames/s of this checkout (A) and ``other`` (B), best of ``repeat``."""
+    roots = (os.path.normpath(os.path.join(HERE, "..")), os.path.abspath(other))
+    procs = [subprocess.Popen([sys.executable, "-c", _WORKER, root, os.path.abspath(__file__), str(n)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                              env=dict(os.environ, PYTHONWARNINGS="ignore")) for root in roots]
+    try:
+        loaded = [p.stdout.readline().split(None, 1)[1].strip() for p in procs]
+        print(f"\nspeed side by side: {n} frames at 30 fps, 66 low-level FAPs, best of {repeat} "
+              f"alternating runs\n  A = {loaded[0]}\n  B = {loaded[1]}")
+        print(f"  {'config':<29} {'enc A':>7} {'enc B':>7} {'A/B':>5} {'dec A':>7} {'dec B':>7} "
+              f"{'A/B':>5}  bytes")
+        for k, (label, _) in enumerate(SPEED_CONFIGS):
+            best = [[np.inf, np.inf], [np.inf, np.inf]]
+            digests = set()
+            for r in range(repeat):
+                order = (0, 1) if r % 2 == 0 else (1, 0)
+                for i in order:
+                    procs[i].stdin.write(f"{k}\n")
+                    procs[i].stdin.flush()
+                    te, td, digest = procs[i].stdout.readline().split()
+                    best[i] = [min(best[i][0], float(te)), min(best[i][1], float(td))]
+                    digests.add(digest)
+            (ea, da), (eb, db) = (n / best[0][0], n / best[0][1]), (n / best[1][0], n / best[1][1])
+            print(f"  {label:<29} {ea:>7.0f} {eb:>7.0f} {ea / eb:>5.2f} {da:>7.0f} {db:>7.0f} "
+                  f"{da / db:>5.2f}  {'same' if len(digests) == 1 else 'DIFFER'}")
+    finally:
+        for p in procs:
+            p.stdin.close()
+            p.wait()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--corpus", default=DEFAULT_CORPUS)
@@ -546,7 +617,13 @@ def main(argv=None):
                     help="also the I-plane placement floor for anger.fap at fap_quant 8 (slow)")
     ap.add_argument("--no-rd", action="store_true", help="skip the rate-distortion comparison")
     ap.add_argument("--plot", metavar="FILE.png", help="write the RD curves (needs matplotlib)")
+    ap.add_argument("--against", metavar="ROOT",
+                    help="only the speed section, side by side with the checkout at ROOT")
+    ap.add_argument("--repeat", type=int, default=15, help="runs per config with --against")
     args = ap.parse_args(argv)
+    if args.against:
+        speed_against(args.against, args.repeat)
+        return
     warnings.simplefilter("ignore", fapkit.FapkitWarning)
     all_rows = []
     anger = None
