@@ -553,7 +553,9 @@ def speed(repeat=3, n=3000):
 # --------------------------------------------------------------------------- side by side
 # ``--against ROOT``: the speed section for this checkout and another one (e.g. main) at once.
 # One worker process per checkout; the timed runs alternate between them config by config, so
-# both see the same load on a shared machine, and the best of ``repeat`` is kept for each.
+# both see the same load on a shared machine, and the best of ``repeat`` is kept for each. The
+# time is the worker's CPU time (the codec is single-threaded): wall time on cores shared with
+# other jobs varies by 2x from run to run.
 _WORKER = """
 import runpy, sys
 sys.path.insert(0, sys.argv[1])
@@ -569,11 +571,11 @@ def _speed_worker(n):
     print("ready", os.path.dirname(os.path.dirname(fapkit.__file__)), flush=True)
     for line in sys.stdin:
         kw = SPEED_CONFIGS[int(line)][1]
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         data = fba.encode_fba(seq, **kw)
-        t1 = time.perf_counter()
+        t1 = time.process_time()
         fba.decode_fba(data)
-        t2 = time.perf_counter()
+        t2 = time.process_time()
         print(t1 - t0, t2 - t1, hashlib.sha1(data).hexdigest(), flush=True)
 
 
@@ -586,7 +588,8 @@ def speed_against(other, repeat=15, n=3000):
     try:
         loaded = [p.stdout.readline().split(None, 1)[1].strip() for p in procs]
         print(f"\nspeed side by side: {n} frames at 30 fps, 66 low-level FAPs, best of {repeat} "
-              f"alternating runs\n  A = {loaded[0]}\n  B = {loaded[1]}")
+              f"alternating runs, frames per second of process CPU time (on shared cores wall "
+              f"time mostly measures the neighbours)\n  A = {loaded[0]}\n  B = {loaded[1]}")
         print(f"  {'config':<29} {'enc A':>7} {'enc B':>7} {'A/B':>5} {'dec A':>7} {'dec B':>7} "
               f"{'A/B':>5}  bytes")
         for k, (label, _) in enumerate(SPEED_CONFIGS):
