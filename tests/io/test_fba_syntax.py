@@ -61,14 +61,15 @@ def test_struct_writes_fixed_fields_and_reads_them_back(struct, values, expect):
     data, n = written(lambda f: struct.write(f, *values))
     assert n == struct.bits
     src = source(data)
-    assert struct.read(src) == expect and src.pos == struct.bits
+    assert tuple(struct.read(src)) == expect and src.pos == struct.bits
 
 
 @pytest.mark.parametrize("values", [None, (25, 0, 0), (29, 15, 1)])
 def test_optional_round_trip(values):
     data, n = written(lambda f: S.FRAME_RATE.write(f, values))
     assert n == 1 + (0 if values is None else S.FRAME_RATE.body.bits)
-    assert S.FRAME_RATE.read(source(data)) == values
+    got = S.FRAME_RATE.read(source(data))
+    assert (got if got is None else tuple(got)) == values
 
 
 def test_time_code_bits_by_hand():

@@ -74,7 +74,9 @@ class Struct:
         for f in fields:
             left -= f.bits
             self._shifts.append((left, (1 << f.bits) - 1))
-        self._checked = tuple(i for i, f in enumerate(fields) if f.fixed is not None)
+        # (index, fixed value, bit offset in the struct) of the fields the decoder checks
+        self._checked = tuple((i, f.fixed, self.bits - self._shifts[i][0] - f.bits)
+                              for i, f in enumerate(fields) if f.fixed is not None)
 
     def pack(self, values) -> int:
         """The struct's bits as one int; ``values`` for the fields without ``fixed`` (in
@@ -89,7 +91,7 @@ class Struct:
     def write(self, out, *values) -> None:
         out.u(self.pack(values), self.bits)
 
-    def read(self, src) -> tuple:
+    def read(self, src) -> list:
         """All field values (fixed ones included). ``src`` has ``pos``, ``peek(pos, n)``
         (-1 when the bits are not all present) and ``u(n, name)``; a fixed field with
         another value raises ``src.stop(message, position)``."""
@@ -97,15 +99,14 @@ class Struct:
         word = src.peek(start, self.bits)
         if word < 0:
             return self._read_each(src)
-        values = tuple((word >> s) & m for s, m in self._shifts)
-        for i in self._checked:
-            msg = self.fields[i].check(values[i])
-            if msg is not None:
-                raise src.stop(msg, start + self.bits - self._shifts[i][0] - self.fields[i].bits)
+        values = [(word >> s) & m for s, m in self._shifts]
+        for i, fixed, offset in self._checked:
+            if values[i] != fixed:
+                raise src.stop(self.fields[i].check(values[i]), start + offset)
         src.pos = start + self.bits
         return values
 
-    def _read_each(self, src) -> tuple:
+    def _read_each(self, src) -> list:
         values = []
         for f in self.fields:
             at = src.pos
@@ -114,7 +115,7 @@ class Struct:
             if msg is not None:
                 raise src.stop(msg, at)
             values.append(v)
-        return tuple(values)
+        return values
 
 
 class Optional:
