@@ -11,7 +11,7 @@ import numpy as np
 
 from . import spec
 from .errors import EncodeError, UnknownFormatError
-from .io.registry import atomic_output
+from ._files import atomic_output
 
 #: Image formats by extension (matplotlib's names); a file object without a name gets PNG.
 IMAGE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}

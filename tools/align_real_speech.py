@@ -28,7 +28,7 @@ import soundfile as sf
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from make_speech_corpus import pocketsphinx_align  # noqa: E402
 
-from fapkit.io.registry import atomic_output  # noqa: E402
+from fapkit._files import atomic_output  # noqa: E402
 from fapkit.speech.audio import load_audio  # noqa: E402
 
 

@@ -9,6 +9,7 @@ import math
 import sys
 import warnings
 
+from .. import _files
 from .. import io as fio
 from ..errors import FapkitWarning
 
@@ -29,8 +30,8 @@ def inspect_with_warnings(path):
 
 
 def _read(path, inspect, kw):
-    with fio.registry.open_source(path) as f0:
-        head, f = fio.registry.peek(f0)
+    with _files.open_source(path) as f0:
+        head, f = _files.peek(f0)
         fmt = fio.detect_format(head, str(path))
         facts = None
         with warnings.catch_warnings(record=True) as caught:
@@ -99,7 +100,7 @@ def positive(kind=float, high=None):
 def check_outputs(*paths) -> None:
     """Fail now, naming the file, if an output cannot be written (its folder is missing, it is
     a folder): commands call this before long work, not after it. ``None`` entries are skipped."""
-    from ..io.registry import check_output
+    from .._files import check_output
     for p in paths:
         if p is not None:
             check_output(p)

@@ -135,7 +135,7 @@ class _FbaSink:
         import io
 
         from ..io.fba import FbaEncoder
-        from ..io.registry import atomic_output
+        from .._files import atomic_output
 
         from ..errors import EncodeError
 

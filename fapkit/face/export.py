@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FaceModelError
-from ..io.registry import atomic_output
+from .._files import atomic_output
 
 EXPORT_TYPES = {".glb": "glb", ".obj": "obj", ".ply": "ply"}
 

@@ -857,7 +857,7 @@ def head_from_arrays(arrays):
 
 def save_generic_head(path=DATA_PATH) -> None:
     """Write the built arrays (``fapkit/face/data/generic_head.npz``, see its README)."""
-    from ..io.registry import atomic_output
+    from .._files import atomic_output
     head = make_generic_head()
     with atomic_output(path) as f:
         np.savez_compressed(f, **head_to_arrays(head))

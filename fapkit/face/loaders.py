@@ -16,7 +16,7 @@ import numpy as np
 
 from .. import spec
 from ..errors import DecodeError, FaceModelError, FormatWarning, MissingDependencyError
-from ..io.registry import open_source
+from .._files import open_source
 from .model import HeadModel
 
 MESH_EXTENSIONS = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")

@@ -21,8 +21,8 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, EncodeError, FormatWarning
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapSequence
-from .registry import (Format, OutputWriter, atomic_output, open_source, register_format,
-                       source_name)
+from .._files import OutputWriter, atomic_output, open_source, source_name
+from .registry import Format, register_format
 
 #: Header version fapkit writes (spec/fap-text-format.md, "Canonical form").
 CANONICAL_VERSION = "2.1"
@@ -768,7 +768,7 @@ class FapTextWriter(OutputWriter):
     but only a block of frames is held in memory. The header names the frame count, which is
     known only at the end, so the value section goes to an anonymous temporary file (in the
     output's folder for a path; kept in memory up to ``spool_bytes``) and ``close`` writes the
-    header and copies it after. A path is written atomically (``registry.atomic_output``): the
+    header and copies it after. A path is written atomically (``fapkit._files.atomic_output``): the
     file appears only when ``close`` succeeds; ``abort`` (or an exception inside a ``with``
     block) leaves no file behind.
 
@@ -814,7 +814,7 @@ class FapTextWriter(OutputWriter):
         self._pending = []
         folder = None
         if isinstance(path_or_file, (str, os.PathLike)):
-            from .registry import check_output
+            from .._files import check_output
             check_output(path_or_file)         # refuse before any frame is computed
             folder = os.path.dirname(os.path.abspath(os.fspath(path_or_file)))
         self._body = tempfile.SpooledTemporaryFile(max_size=int(spool_bytes), mode="w+b",

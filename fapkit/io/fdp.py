@@ -25,7 +25,8 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, FaceModelError, FormatWarning, SpecLookupError
 from ..fapu import DISTANCE_FAPUS, FapuValues
-from .registry import atomic_output, open_source, register_not_a_stream, source_name
+from .._files import atomic_output, open_source, source_name
+from .registry import register_not_a_stream
 
 #: First word of fapkit's own feature-point file, followed by the format version.
 MAGIC = "fapkit-feature-points"

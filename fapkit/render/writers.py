@@ -3,7 +3,7 @@
 Every writer takes frames one at a time (uint8 (H, W, 3) RGB or (H, W, 4) RGBA) and writes them
 as they come, so memory stays flat however long the stream is. Files are written to a temporary
 name and renamed into place when the writer closes without an error
-(``fapkit.io.registry.atomic_output``), so a failed render leaves no half-written file.
+(``fapkit._files.atomic_output``), so a failed render leaves no half-written file.
 
 * PNG needs nothing beyond zlib (fapkit's own small encoder, RGBA or RGB, 8 bits).
 * GIF uses Pillow (which comes with matplotlib), one local palette per frame.
@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import AudioWarning, EncodeError, FapkitError, MissingDependencyError
 from .._optional import import_optional
-from ..io.registry import OutputWriter, atomic_output
+from .._files import OutputWriter, atomic_output
 
 # ---------------------------------------------------------------------------------------- PNG
 

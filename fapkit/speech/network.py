@@ -141,7 +141,7 @@ class Network:
 
     def save(self, path) -> None:
         """Write the ``.npz`` (via a temp file renamed into place)."""
-        from ..io.registry import atomic_output
+        from .._files import atomic_output
 
         arrays = {"mean": self.mean, "std": self.std,
                   "context": np.array([self.past, self.future], np.int64),

@@ -22,7 +22,7 @@ import numpy as np
 from .._optional import import_optional
 from ..errors import DecodeError, FapkitError
 from ..face.camera import Camera
-from ..io.registry import OutputWriter
+from .._files import OutputWriter
 
 #: Vertical field of view assumed when no camera is given, degrees.
 DEFAULT_FOV_Y_DEG = 25.0
@@ -138,7 +138,7 @@ def read_camera(path, width=None, height=None) -> Camera:
 
 def write_camera(camera, path) -> None:
     """Write a calibration JSON (atomically)."""
-    from ..io.registry import atomic_output
+    from .._files import atomic_output
     d = {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
          "cx": camera.cx, "cy": camera.cy, "R": np.asarray(camera.R).tolist(),
          "t": np.asarray(camera.t).tolist()}

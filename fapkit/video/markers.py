@@ -432,7 +432,7 @@ class MarkerLayout:
 
     def save(self, path) -> None:
         """Write the layout as JSON (atomically)."""
-        from ..io.registry import atomic_output
+        from .._files import atomic_output
         text = json.dumps(self.to_json(), indent=1) + "\n"
         with atomic_output(path, "w") as f:
             f.write(text)

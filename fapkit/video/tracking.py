@@ -92,7 +92,7 @@ class VideoDiagnostics:
 
     def write_csv(self, path) -> None:
         """Per-frame side file: frame, translation (mm), iterations, residuals, lost markers."""
-        from ..io.registry import atomic_output
+        from .._files import atomic_output
         with atomic_output(path, "w") as f:
             f.write("frame,tx_mm,ty_mm,tz_mm,iterations,converged,residual_rms_px,residual_max_px,"
                     "markers_used,not_used\n")

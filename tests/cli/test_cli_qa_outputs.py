@@ -9,7 +9,7 @@ import pytest
 import fapkit
 from fapkit.cli.main import main
 from fapkit.errors import EncodeError, UnknownFormatError
-from fapkit.io import registry
+from fapkit import _files
 from fapkit.plot import plot_sequences
 
 
@@ -48,7 +48,7 @@ def test_read_only_folder_names_the_output(tmp_path, talk, capsys, monkeypatch, 
     # Tests may run as root, for whom chmod does not stop a write: fail mkstemp as the OS would.
     def refuse(prefix="", suffix="", dir=None):
         raise PermissionError(errno.EACCES, "Permission denied", f"{dir}/{prefix}abc{suffix}")
-    monkeypatch.setattr(registry.tempfile, "mkstemp", refuse)
+    monkeypatch.setattr(_files.tempfile, "mkstemp", refuse)
     out = tmp_path / "ro.fba"
     assert main(["convert", str(talk), str(out)]) == 2
     err = one_error_line()
@@ -123,9 +123,9 @@ def test_video2fap_checks_outputs_before_tracking(tmp_path, capsys, one_error_li
 
 
 def test_check_output_leaves_good_paths_alone(tmp_path):
-    registry.check_output(tmp_path / "new.fap")
+    _files.check_output(tmp_path / "new.fap")
     (tmp_path / "old.fap").write_text("x")
-    registry.check_output(tmp_path / "old.fap")      # replacing a file is fine
+    _files.check_output(tmp_path / "old.fap")      # replacing a file is fine
 
 
 def test_full_disk_names_the_output_and_leaves_nothing(tmp_path, talk, capsys, monkeypatch, one_error_line):

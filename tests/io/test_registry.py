@@ -65,26 +65,6 @@ def test_unknown_formats_are_clear(tmp_path):
         registry.get_format("nope")
 
 
-def test_peek_keeps_non_seekable_streams_whole():
-    class OneWay(io.RawIOBase):
-        def __init__(self, data):
-            self._b = io.BytesIO(data)
-
-        def readable(self):
-            return True
-
-        def seekable(self):
-            return False
-
-        def readinto(self, b):
-            chunk = self._b.read(len(b))
-            b[:len(chunk)] = chunk
-            return len(chunk)
-
-    head, f = registry.peek(OneWay(b"0123456789"), 4)
-    assert head == b"0123" and f.read() == b"0123456789"
-
-
 def test_written_files_get_ordinary_permissions(tmp_path, toy_format):
     out = tmp_path / "perm.toy"
     fapkit.write(fapkit.FapSequence.from_tracks({"open_jaw": [1]}, fps=25), out)
