@@ -1,6 +1,6 @@
 """The streaming speech-to-FAP estimator (paper sections 4 and 5) and its one-shot wrapper.
 
-Pipeline per block of 1/fps s: resample to 16 kHz (audio.StreamResampler) -> energy and LPC
+Pipeline per block of 1/fps s: resample to 16 kHz (fapkit.audio.StreamResampler) -> energy and LPC
 (features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
 FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
 be fed in chunks of any size and the frames are the same as for one call on the whole signal.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import spec
+from .. import audio as audio_io, spec
 from ..errors import FapkitError
 from ..stream import FapFrame, FapSequence
 from . import audio, postprocess, visemes as vis
@@ -57,8 +57,8 @@ class SpeechToFap:
         self.net = load_network(weights)
         self.fps = float(fps)
         self.visemes = bool(visemes)
-        self.rate = audio.check_rate(rate, source="SpeechToFap")
-        self.resampler = audio.StreamResampler(self.rate, audio.TARGET_RATE)
+        self.rate = audio.check_speech_rate(rate, source="SpeechToFap")
+        self.resampler = audio_io.StreamResampler(self.rate, audio.TARGET_RATE)
         self.fx = FeatureExtractor(self.fps, audio.TARGET_RATE)
         self.pause_floor_db, self.pause_relative_db = pause_floor_db, pause_relative_db
         self.decay = postprocess.PauseDecay(postprocess.decay_factor(self.fps, pause_tau))
@@ -164,7 +164,7 @@ class SpeechToFap:
             raise FapkitError("SpeechToFap: feed() after flush(); make a new estimator")
         x = np.asarray(chunk)
         if x.ndim == 2:
-            x = audio.mix_to_mono(x, source="SpeechToFap.feed")
+            x = audio_io.mix_to_mono(x, source="SpeechToFap.feed")
         if x.size == 0:
             return np.zeros(0, np.float32)
         x = audio.check_samples(x, source=self._source, clip_warning=False)
@@ -248,12 +248,12 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=3
             raise FapkitError("speech_to_fap: pass rate= (Hz) with an array of samples")
         x = np.asarray(path_or_array)
         source = "<array>"
-        x = audio.check_samples(audio.mix_to_mono(x), source=source)
+        x = audio.check_samples(audio_io.mix_to_mono(x), source=source)
         est = SpeechToFap(weights, fps, visemes, rate, **kw)
         name = "speech2fap"
     else:
         x, _ = audio.load_audio(path_or_array)
-        source = audio._name(path_or_array)
+        source = audio_io.audio_name(path_or_array)
         est = SpeechToFap(weights, fps, visemes, audio.TARGET_RATE, **kw)
         name = source.rsplit("/", 1)[-1]
     a = est.feed_arrays(x)

@@ -1,6 +1,5 @@
-"""Audio loading, checks and the streaming resampler (fapkit/speech/audio.py)."""
+"""The speech producer's audio loading and checks (fapkit/speech/audio.py)."""
 import warnings
-from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -102,29 +101,3 @@ def test_integer_and_2d_refused():
         audio.check_samples(np.zeros(100, np.int16))
     with pytest.raises(FapkitError, match="expected mono"):
         audio.check_samples(np.zeros((100, 2), np.float32))
-
-
-@pytest.mark.parametrize("rate", [8000, 11025, 22050, 32000, 44100, 48000])
-def test_stream_resampler_matches_resample_poly_any_chunking(rate):
-    rng = np.random.default_rng(rate)
-    x = rng.standard_normal(20000).astype(np.float32)
-    fr = Fraction(16000, rate)
-    ref = signal.resample_poly(x.astype(np.float64), fr.numerator, fr.denominator)
-    r = audio.StreamResampler(rate)
-    whole = np.concatenate([r.feed(x), r.flush()])
-    assert len(whole) == len(ref)
-    assert np.max(np.abs(whole - ref)) < 1e-5
-    r2 = audio.StreamResampler(rate)
-    parts, i = [], 0
-    while i < len(x):
-        k = int(rng.integers(1, 2500))
-        parts.append(r2.feed(x[i:i + k]))
-        i += k
-    parts.append(r2.flush())
-    assert np.array_equal(np.concatenate(parts), whole)
-
-
-def test_passthrough_at_16k():
-    r = audio.StreamResampler(16000)
-    x = _tone(1000)
-    assert np.array_equal(r.feed(x), x) and len(r.flush()) == 0
