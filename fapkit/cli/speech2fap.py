@@ -38,9 +38,9 @@ def _open_audio(path):
     from ..errors import AudioWarning
     from ..speech import audio
 
-    f = audio.open_audio(path)
+    f = audio.open_speech(path)
     try:
-        rate = audio.check_rate(f.samplerate, source=str(path))
+        rate = audio.check_speech_rate(f.samplerate, source=str(path))
         if f.channels > 1:
             warnings.warn(f"{path}: {f.channels} channels mixed down to mono by averaging",
                           AudioWarning, stacklevel=3)
@@ -131,21 +131,18 @@ class _FbaSink:
     BLOCK = 9000            # 5 minutes at 30 fps: a few MB of arrays, a few I-planes per hour
 
     def __init__(self, path, fps):
-        import contextlib
         import io
 
-        from ..io.fba import FbaEncoder
-        from .._files import atomic_output
-
+        from .._files import AtomicFile
         from ..errors import EncodeError
+        from ..io.fba import FbaEncoder
 
         try:                                    # a bad frame rate: refused before any file exists
             FbaEncoder(io.BytesIO(), fps)
         except EncodeError as exc:
             raise type(exc)(f"{path}: {exc}") from None
-        self._stack = contextlib.ExitStack()
-        self._file = self._stack.enter_context(atomic_output(path))
-        self.enc = FbaEncoder(self._file, fps, buffer_frames=self.BLOCK)
+        self._out = AtomicFile(path)
+        self.enc = FbaEncoder(self._out.file, fps, buffer_frames=self.BLOCK)
         self._parts, self._n = [], 0
 
     def write_sequence(self, seq):
@@ -163,14 +160,11 @@ class _FbaSink:
     def close(self):
         self._drain()
         self.enc.close()
-        self._stack.close()                     # renames the temporary file into place
+        self._out.commit()                      # renames the temporary file into place
 
     def abort(self):
         """Remove the temporary file; the target is left as it was."""
-        try:
-            self._stack.__exit__(RuntimeError, RuntimeError("aborted"), None)
-        except RuntimeError:
-            pass
+        self._out.discard()
 
 
 def stream_file(path, output, *, weights=None, fps=30.0, visemes=True, progress=False) -> dict:

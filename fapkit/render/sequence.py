@@ -13,7 +13,8 @@ import numpy as np
 
 from ..errors import FapkitError
 from .renderer import Renderer
-from .writers import AudioSource, open_writer, output_kind
+from ..audio import AudioSource
+from .writers import open_writer, output_kind
 
 #: Default background: a light grey-blue that sets off skin without the glare of white.
 DEFAULT_BACKGROUND = (0.80, 0.84, 0.88)

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._mp4 import Mp4Writer
 from .._optional import import_optional
 from ..errors import DecodeError, FapkitError
 from ..face.camera import Camera
-from .._files import OutputWriter
 
 #: Vertical field of view assumed when no camera is given, degrees.
 DEFAULT_FOV_Y_DEG = 25.0
@@ -167,8 +167,10 @@ def resolve_camera(camera, width, height) -> Camera:
         raise FapkitError(str(exc)) from None
 
 
-class VideoWriter(OutputWriter):
-    """Write RGB frames to an MP4 (H.264) with PyAV, atomically (temp file renamed on close).
+class VideoWriter(Mp4Writer):
+    """Write RGB frames to an MP4 (H.264) with PyAV, atomically: the one H.264 writer
+    (``fapkit._mp4.Mp4Writer``) with the debug videos' settings (x264's default preset, the
+    container named by the extension: .mp4, .m4v or .mov).
 
     Parameters
     ----------
@@ -181,40 +183,13 @@ class VideoWriter(OutputWriter):
         "yuv420p" plays everywhere; "yuv444p" keeps full colour resolution.
     """
 
+    #: FFmpeg muxer per extension (what FFmpeg itself picks for these names).
+    CONTAINERS = {".mp4": "mp4", ".m4v": "ipod", ".mov": "mov"}
+
     def __init__(self, path, fps, width, height, crf=18, pix_fmt="yuv420p"):
-        av = _av()
-        from fractions import Fraction
-        self.path = Path(path)
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"{self.path}: the folder {self.path.parent} does not exist")
-        self._tmp = self.path.with_name(f".{self.path.name}.tmp{self.path.suffix}")
-        self._container = av.open(str(self._tmp), mode="w")
-        rate = Fraction(fps).limit_denominator(1001)
-        self._stream = self._container.add_stream("libx264", rate=rate)
-        self._stream.width, self._stream.height = int(width), int(height)
-        self._stream.pix_fmt = pix_fmt
-        self._stream.options = {"crf": str(int(crf))}
-        self._av = av
-
-    def write(self, image) -> None:
-        """Add one frame, uint8 (H, W, 3|4) RGB(A)."""
-        img = np.ascontiguousarray(np.asarray(image)[..., :3], dtype=np.uint8)
-        frame = self._av.VideoFrame.from_ndarray(img, format="rgb24")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-
-    def close(self) -> None:
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()
-        os.replace(self._tmp, self.path)
-
-    def abort(self) -> None:
-        try:
-            self._container.close()
-        finally:
-            if self._tmp.exists():
-                self._tmp.unlink()
+        container = self.CONTAINERS.get(Path(path).suffix.lower(), "mp4")
+        super().__init__(path, width, height, fps, crf=crf, preset=None, pix_fmt=pix_fmt,
+                         container=container)
 
 
 def draw_markers(image, detected, projected, status=None) -> np.ndarray:

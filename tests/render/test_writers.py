@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from fapkit._mp4 import Mp4Writer
+from fapkit.audio import AudioSource
 from fapkit.errors import AudioWarning, EncodeError, FapkitError
 from fapkit.render import writers
-from fapkit.render.writers import (AudioSource, GifWriter, Mp4Writer, PngFolderWriter, encode_png,
-                                   output_kind, write_png)
+from fapkit.render.writers import GifWriter, PngFolderWriter, encode_png, output_kind, write_png
 
 
 def _frames(n, w=32, h=24, alpha=False, seed=0):
@@ -201,6 +202,5 @@ def test_png_folder_refuses_stale_frames(tmp_path):
 
 def test_missing_audio_file_is_named(tmp_path):
     from fapkit.errors import FapkitError
-    from fapkit.render.writers import AudioSource
     with pytest.raises(FapkitError, match="nope.wav: no such audio file"):
         AudioSource(tmp_path / "nope.wav")
