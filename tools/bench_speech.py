@@ -84,7 +84,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import fapkit
-    from fapkit.cli.speech2fap import estimate_file, stream_file
+    from fapkit.speech.files import speech_file_to_sequence as estimate_file
+    from fapkit.speech.files import speech_file_to_stream as stream_file
     from fapkit.speech import SpeechToFap
     from fapkit.speech.corpus import load_wav16
     from fapkit.speech.features import features

@@ -778,8 +778,9 @@ class FapTextWriter(OutputWriter):
         Where the stream goes (a text file object gets the UTF-8 text).
     fps : float
         Frame rate (> 0), written as in ``encode_fap_text``.
-    name : str
-        Header name (whitespace becomes '_' with a ``FormatWarning``, as in ``encode_fap_text``).
+    name : str or None
+        Header name (whitespace becomes '_' with a ``FormatWarning``, as in ``encode_fap_text``);
+        None: "fapkit".
     buffer_frames : int
         Frames gathered by ``write_frame`` before they are encoded.
     spool_bytes : int
@@ -789,16 +790,18 @@ class FapTextWriter(OutputWriter):
     ------
     EncodeError
         A frame rate that is not a positive number (at construction); a negative frame number
-        (``write_frame`` / ``write_sequence``); a write after ``close``.
+        (``write`` / ``write_frame``); a write after ``close``.
+
+    This is the format's ``open_writer`` (``fapkit.io.registry.open_writer``).
 
     Examples
     --------
     >>> with FapTextWriter("out.fap", 30, "speech") as w:   # doctest: +SKIP
-    ...     for frame in frames:
-    ...         w.write_frame(frame)
+    ...     for chunk in chunks:                             # short FapSequences
+    ...         w.write(chunk)
     """
 
-    def __init__(self, path_or_file, fps: float, name: str = "fapkit", *,
+    def __init__(self, path_or_file, fps: float, name: str | None = "fapkit", *,
                  buffer_frames: int = 4096, spool_bytes: int = 1 << 20):
         import os
         import tempfile
@@ -807,7 +810,7 @@ class FapTextWriter(OutputWriter):
         if not (np.isfinite(f) and f > 0):
             raise EncodeError(f"frame rate {fps!r} is not a positive number")
         self.fps = f
-        self.name = _header_name(name)
+        self.name = _header_name("fapkit" if name is None else name)
         self.frames_written = 0
         self._target = path_or_file
         self._buffer_frames = max(1, int(buffer_frames))
@@ -830,24 +833,22 @@ class FapTextWriter(OutputWriter):
         if len(self._pending) >= self._buffer_frames:
             self._encode_pending()
 
-    def write_sequence(self, seq: FapSequence) -> None:
-        """Append all frames of a sequence (its rate and name are not used: the writer's are)."""
+    def write(self, chunk: FapSequence) -> None:
+        """Append all frames of a chunk, a FapSequence (its rate and name are not used: the
+        writer's are)."""
         self._check_open()
         self._encode_pending()
-        self._encode(seq.frame_numbers, seq.mask, seq.values, seq.viseme, seq.expression)
+        self._encode(chunk)
 
     def _encode_pending(self) -> None:
         if not self._pending:
             return
         fr, self._pending = self._pending, []
-        self._encode(np.array([f.frame_number for f in fr], np.int64),
-                     np.stack([np.asarray(f.mask, bool) for f in fr]),
-                     np.stack([np.asarray(f.values) for f in fr]),
-                     np.stack([np.asarray(f.viseme) for f in fr]),
-                     np.stack([np.asarray(f.expression) for f in fr]))
+        self._encode(FapSequence.from_frames(fr, self.fps))
 
-    def _encode(self, fn, mask, values, viseme, expression) -> None:
-        fn = np.asarray(fn, np.int64)
+    def _encode(self, seq: FapSequence) -> None:
+        fn, mask, values = seq.frame_numbers, seq.mask, seq.values
+        viseme, expression = seq.viseme, seq.expression
         if len(fn) and fn.min() < 0:
             r = int(np.argmax(fn < 0))
             raise EncodeError(f"frame {self.frames_written + r}: frame number {fn[r]} is "
@@ -934,4 +935,5 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("fap", (".fap",), sniff, _reader, _writer,
-                       "MPEG-4 FAP text file (header, then mask and value lines per frame)"))
+                       "MPEG-4 FAP text file (header, then mask and value lines per frame)",
+                       open_writer=FapTextWriter))

@@ -1428,5 +1428,47 @@ def _writer(seq, f, **kw):
     f.write(encode_fba(seq, **kw))
 
 
+class _FbaStreamWriter(OutputWriter):
+    """The format's ``open_writer`` (registry): chunks (short FapSequences) to ``FbaEncoder`` in
+    blocks of at least ``buffer_frames`` frames (the encoder plans a block at a time, starting
+    each with an I-plane), written atomically to a path. The bitstream has no name field, so
+    ``name`` is not used. An adapter until ``FbaEncoder`` takes this shape itself."""
+
+    def __init__(self, path_or_file, fps, name=None, *, buffer_frames=9000, **opts):
+        # 9000 frames: 5 minutes at 30 fps, a few MB of arrays, a few I-planes per hour.
+        import io
+
+        from .._files import open_output
+        FbaEncoder(io.BytesIO(), fps, **opts)      # bad arguments: refused before any file exists
+        self._out = open_output(path_or_file)
+        self.enc = FbaEncoder(self._out.file, fps, buffer_frames=buffer_frames, **opts)
+        self._parts, self._n = [], 0
+
+    def write(self, chunk) -> None:
+        self._parts.append(chunk)
+        self._n += len(chunk)
+        if self._n >= self.enc.buffer_frames:
+            self._drain()
+
+    def _drain(self) -> None:
+        if self._parts:
+            self.enc.write_sequence(FapSequence.concatenate(self._parts))
+            self._parts, self._n = [], 0
+
+    def close(self) -> None:
+        try:
+            self._drain()
+            self.enc.close()
+        except BaseException:
+            self._out.discard()
+            raise
+        self._out.commit()                         # renames the temporary file into place
+
+    def abort(self) -> None:
+        self._parts = []
+        self._out.discard()
+
+
 register_format(Format("fba", (".fba",), _sniff, _reader, _writer,
-                       "MPEG-4 FBA bitstream (predictive FAP coding)", inspect=_inspect))
+                       "MPEG-4 FBA bitstream (predictive FAP coding)", inspect=_inspect,
+                       open_writer=_FbaStreamWriter))

@@ -6,15 +6,14 @@ Writes to a path are atomic (``fapkit._files``, where the file plumbing lives).
 from __future__ import annotations
 
 import importlib
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .._files import atomic_output, open_source, peek, source_name
-# io/fba.py imports OutputWriter (and the three above) from here until its split into a
-# package lands; new code imports them from fapkit._files.
-from .._files import OutputWriter  # noqa: F401
+from .._files import OutputWriter, atomic_output, check_output, open_source, peek, source_name
 from ..errors import EncodeError, UnknownFormatError
+from ..stream import FapSequence
 
 
 @dataclass(frozen=True)
@@ -30,6 +29,11 @@ class Format:
     inspect : optional callable(fileobj, *, source: str) -> (FapSequence, dict): read, and also
         describe how the stream is encoded (``fapkit info``), in one pass over the input (which
         may be a pipe that cannot be read twice)
+    open_writer : optional callable(path_or_file, fps, name=None, **opts) -> a streaming writer
+        with ``write(chunk)`` (a short FapSequence, frames after those already written),
+        ``close()`` (finish; a path appears only now) and ``abort()`` (nothing left behind), also
+        a context manager; ``opts`` are the format's writer options. A path is written
+        atomically. Without one, ``open_writer`` gathers the chunks and calls ``writer`` at the end.
     """
 
     name: str
@@ -39,6 +43,7 @@ class Format:
     writer: Callable
     description: str = ""
     inspect: Callable | None = None
+    open_writer: Callable | None = None
 
 
 _FORMATS: dict = {}
@@ -151,6 +156,17 @@ def read(path_or_file, format: str | None = None, **kw):
         return fmt.reader(f, source=name, **kw)
 
 
+def _named(exc: EncodeError, name: str) -> EncodeError:
+    """An encoder's error with the file being written in front (the encoders name FAP, frame and
+    value; the file is known only here), unless it names it already."""
+    if str(exc).startswith(f"{name}: "):
+        return exc
+    try:
+        return type(exc)(f"{name}: {exc}")
+    except TypeError:   # a subclass with its own constructor: leave it as it is
+        return exc
+
+
 def write(seq, path_or_file, format: str | None = None, **kw) -> None:
     """Write a FapSequence to a path (atomically) or a file object. The format comes from
     ``format`` or the path's extension (``.fap`` text, ``.fba`` binary)."""
@@ -160,11 +176,75 @@ def write(seq, path_or_file, format: str | None = None, **kw) -> None:
         with atomic_output(path_or_file) as f:
             fmt.writer(seq, f, **kw)
     except EncodeError as exc:
-        # The encoders name FAP, frame and value; the file being written is known only here.
-        if str(exc).startswith(f"{name}: "):
+        named = _named(exc, name)
+        if named is exc:
             raise
-        try:
-            named = type(exc)(f"{name}: {exc}")
-        except TypeError:   # a subclass with its own constructor: leave it as it is
-            raise exc from None
         raise named from exc
+
+
+def open_writer(path_or_file, fps, name: str | None = None, format: str | None = None, **opts):
+    """A streaming writer of a FAP stream: ``write(chunk)`` short FapSequences as they are
+    made, then ``close()`` (or ``abort()``); also a context manager (close on success, abort on
+    an exception). Memory stays flat for formats that stream (``.fap``, ``.fba``); any other
+    format gathers the chunks and is written at ``close``. A path is written atomically.
+
+    Parameters
+    ----------
+    path_or_file : str, os.PathLike or binary file object
+    fps : float, frames per second of the stream
+    name : str or None, the stream's name (where the format has one; None: the format's default)
+    format : str or None, a format name; None: from the path's extension
+    **opts : the format's writer options (as for ``write``)
+
+    Raises
+    ------
+    UnknownFormatError
+        No format named or none for the extension.
+    EncodeError
+        Options or frame rate the format refuses (naming the file), before any file exists.
+    OSError
+        The output cannot be written (``fapkit._files.check_output``).
+    """
+    target = source_name(path_or_file)
+    fmt = format_for_output(target, format)
+    try:
+        if fmt.open_writer is not None:
+            return fmt.open_writer(path_or_file, fps, name, **opts)
+        return _GatheringWriter(fmt, path_or_file, fps, name, opts)
+    except EncodeError as exc:
+        named = _named(exc, target)
+        if named is exc:
+            raise
+        raise named from None
+
+
+class _GatheringWriter(OutputWriter):
+    """``open_writer`` for a format without a streaming writer: the chunks are gathered and the
+    whole sequence is written by the format's ``writer`` at ``close``."""
+
+    def __init__(self, fmt: Format, path_or_file, fps, name, opts):
+        if isinstance(path_or_file, (str, os.PathLike)):
+            check_output(path_or_file)         # refuse before any frame is computed
+        self._fmt, self._target, self._opts = fmt, path_or_file, opts
+        self.fps, self.name = float(fps), name
+        self._parts, self._closed = [], False
+
+    def write(self, chunk) -> None:
+        if self._closed:
+            raise EncodeError(f"{self._fmt.name} writer: write after close")
+        self._parts.append(chunk)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        seq = (FapSequence.concatenate(self._parts) if self._parts
+               else FapSequence.empty(self.fps))
+        if self.name is not None:
+            seq.name = str(self.name)
+        self._parts = []
+        write(seq, self._target, self._fmt.name, **self._opts)
+
+    def abort(self) -> None:
+        self._closed = True
+        self._parts = []

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import audio as audio_io, spec
+from .. import audio as audio_io
 from ..errors import FapkitError
-from ..stream import FapFrame, FapSequence
+from ..stream import FapSequence
 from . import audio, postprocess, visemes as vis
 from .features import FeatureExtractor
 from .network import OUTPUT_FAPS, load_network
@@ -77,11 +77,6 @@ class SpeechToFap:
         self._done = False
         self._source = "SpeechToFap"
         self._clips = audio.ClipCounter(self._source)
-        self._mask = np.zeros(spec.NUM_FAPS, bool)
-        self._cols = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
-        self._mask[self._cols] = True
-        if self.visemes:
-            self._mask[spec.fap(1).index] = True
 
     @property
     def latency_frames(self) -> int:
@@ -152,12 +147,7 @@ class SpeechToFap:
         return np.arange(i0, out_upto, dtype=np.int64), values, vis_fields
 
     def _frames(self, numbers, values, vis_fields) -> list:
-        out = []
-        for k, n in enumerate(numbers):
-            v = np.zeros(spec.NUM_FAPS, np.int32)
-            v[self._cols] = values[k]
-            out.append(FapFrame(int(n), self._mask.copy(), v, vis_fields[k].copy()))
-        return out
+        return list(sequence_from_arrays(numbers, values, vis_fields, self.fps, self.visemes))
 
     def _check_chunk(self, chunk) -> np.ndarray:
         if self._done:
@@ -208,16 +198,13 @@ class SpeechToFap:
 
 
 def sequence_from_arrays(numbers, values, vis_fields, fps, visemes=True, name="speech2fap") -> FapSequence:
-    """Build a FapSequence from estimator arrays (see ``SpeechToFap.feed_arrays``)."""
-    n = len(numbers)
-    full = np.zeros((n, spec.NUM_FAPS), np.int32)
-    mask = np.zeros((n, spec.NUM_FAPS), bool)
-    cols = [spec.fap(k).index for k in OUTPUT_FAPS]
-    full[:, cols] = values
-    mask[:, cols] = True
-    if visemes:
-        mask[:, spec.fap(1).index] = True
-    return FapSequence(fps, numbers, mask, full, np.asarray(vis_fields).reshape(n, 4), None, name)
+    """Build a FapSequence from estimator arrays (see ``SpeechToFap.feed_arrays``): frame
+    numbers int (k,), FAPU int (k, 5) of ``OUTPUT_FAPS``, FAP 1 fields int (k, 4) (sent only
+    when ``visemes``)."""
+    values = np.asarray(values)
+    return FapSequence.from_tracks({fap: values[:, j] for j, fap in enumerate(OUTPUT_FAPS)}, fps,
+                                   frame_numbers=numbers,
+                                   viseme=np.asarray(vis_fields) if visemes else None, name=name)
 
 
 def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=30.0,

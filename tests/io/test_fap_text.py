@@ -701,7 +701,7 @@ def test_property_streaming_writer_is_byte_identical_to_encode(seq, data):
             for j in range(i, min(i + k, len(seq))):
                 w.write_frame(seq.frame(j))
         else:
-            w.write_sequence(seq[i:i + k])
+            w.write(seq[i:i + k])
         i += k
     w.close()
     assert buf.getvalue() == encode_fap_text(seq)
@@ -725,7 +725,7 @@ def test_streaming_writer_to_a_path_is_atomic(tmp_path):
     # an exception inside the block leaves the old file untouched and no temporary file
     with pytest.raises(RuntimeError):
         with FapTextWriter(out, 30, "other") as w:
-            w.write_sequence(seq[:5])
+            w.write(seq[:5])
             raise RuntimeError("stop")
     assert out.read_bytes() == encode_fap_text(seq)
     assert [p.name for p in tmp_path.iterdir()] == ["s.fap"]
@@ -746,10 +746,10 @@ def test_streaming_writer_errors(tmp_path):
     w = FapTextWriter(io.BytesIO(), 25, "x")
     seq = FapSequence(25, [-1], np.zeros((1, 68), bool), np.zeros((1, 68), int))
     with pytest.raises(EncodeError, match="frame number -1 is negative"):
-        w.write_sequence(seq)
+        w.write(seq)
     w.close()
     with pytest.raises(EncodeError, match="write after close"):
-        w.write_sequence(seq)
+        w.write(seq)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         FapTextWriter(tmp_path / "nope" / "a.fap", 25)
     with pytest.warns(FormatWarning, match="written as 'a_b'"):

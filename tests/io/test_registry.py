@@ -71,3 +71,53 @@ def test_written_files_get_ordinary_permissions(tmp_path, toy_format):
     umask = os.umask(0)
     os.umask(umask)
     assert (out.stat().st_mode & 0o777) == 0o666 & ~umask
+
+
+def _chunks(n=10, k=3):
+    seq = fapkit.FapSequence.from_tracks({"open_jaw": np.arange(n) * 7, "raise_b_midlip": -np.arange(n)},
+                                         fps=25, name="talk")
+    return seq, [seq[i:i + k] for i in range(0, n, k)]
+
+
+def test_open_writer_gathers_chunks_for_a_format_without_a_streaming_writer(tmp_path, toy_format):
+    seq, chunks = _chunks()
+    out = tmp_path / "x.toy"
+    with registry.open_writer(out, 25) as w:
+        for c in chunks:
+            w.write(c)
+        assert not out.exists()
+    assert out.read_bytes() == b"TOY\n10"
+    with pytest.raises(RuntimeError, match="stop"):
+        with registry.open_writer(tmp_path / "y.toy", 25) as w:
+            w.write(chunks[0])
+            raise RuntimeError("stop")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.toy"]
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        registry.open_writer(tmp_path / "no" / "z.toy", 25)
+
+
+def test_open_writer_streams_fap_text_as_the_whole_sequence(tmp_path):
+    from fapkit.io.fap_text import encode_fap_text
+    seq, chunks = _chunks()
+    buf = io.BytesIO()
+    with registry.open_writer(buf, 25, "talk", format="fap") as w:
+        for c in chunks:
+            w.write(c)
+    assert buf.getvalue() == encode_fap_text(seq)
+
+
+def test_open_writer_streams_fba_to_the_frames_written(tmp_path):
+    seq, chunks = _chunks()
+    out = tmp_path / "x.fba"
+    with registry.open_writer(out, 25, fap_quant=0) as w:
+        for c in chunks:
+            w.write(c)
+    back = fapkit.read(out)
+    assert np.array_equal(back.values, seq.values) and np.array_equal(back.mask, seq.mask)
+
+
+def test_open_writer_names_the_file_in_a_refused_argument(tmp_path):
+    out = tmp_path / "x.fba"
+    with pytest.raises(fapkit.errors.EncodeError, match=r"x\.fba: frame rate 29\.3 cannot be written"):
+        registry.open_writer(out, 29.3)
+    assert list(tmp_path.iterdir()) == []

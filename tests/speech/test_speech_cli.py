@@ -44,11 +44,11 @@ def test_speech2fap_stereo_44k_streams_like_the_api(tmp_path):
     out = tmp_path / "st.fap"
     with pytest.warns(fapkit.errors.AudioWarning):
         assert main(["speech2fap", str(p), "-o", str(out), "--quiet"]) == 0
-    from fapkit.cli.speech2fap import estimate_file
+    from fapkit.speech.files import speech_file_to_sequence
     with pytest.warns(fapkit.errors.AudioWarning):
         direct = speech_to_fap(p)
     with pytest.warns(fapkit.errors.AudioWarning):
-        assert estimate_file(p).values.tolist() == direct.values.tolist()
+        assert speech_file_to_sequence(p).values.tolist() == direct.values.tolist()
 
 
 def test_speech2fap_bad_input_is_one_line(tmp_path, capsys):
@@ -125,13 +125,13 @@ def test_train_missing_corpus(tmp_path, capsys):
 def test_speech2fap_streams_fap_bytes_identical_to_the_whole_sequence(tmp_path, monkeypatch):
     """Reading 0.25 s at a time, the streamed .fap is byte for byte what writing the whole
     sequence gives (and what the API estimates)."""
-    from fapkit.cli import speech2fap
     from fapkit.io.fap_text import encode_fap_text
+    from fapkit.speech import files
 
-    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.25)
+    monkeypatch.setattr(files, "READ_SECONDS", 0.25)
     out = tmp_path / "s.fap"
     assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 0
-    whole = speech2fap.estimate_file(SAMPLE)
+    whole = files.speech_file_to_sequence(SAMPLE)
     assert out.read_bytes() == encode_fap_text(whole)
     api = speech_to_fap(SAMPLE)
     assert whole.values.tolist() == api.values.tolist()
@@ -141,14 +141,14 @@ def test_speech2fap_streams_fap_bytes_identical_to_the_whole_sequence(tmp_path, 
 def test_speech2fap_streams_fba_in_blocks(tmp_path, monkeypatch):
     """.fba: encoded in blocks (an I-plane each); decodes to the frames of the one-shot
     encoding within its quantisation, with the same masks, visemes and frame numbers."""
-    from fapkit.cli import speech2fap
     from fapkit.io.fba import decode_fba, encode_fba
+    from fapkit.speech import files
 
-    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.5)
-    monkeypatch.setattr(speech2fap._FbaSink, "BLOCK", 40)
+    monkeypatch.setattr(files, "READ_SECONDS", 0.5)
     out = tmp_path / "s.fba"
-    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 0
-    whole = speech2fap.estimate_file(SAMPLE)
+    info = files.speech_file_to_stream(SAMPLE, out, writer_options={"buffer_frames": 40})
+    whole = files.speech_file_to_sequence(SAMPLE)
+    assert info["frames"] == len(whole)
     assert len(whole) > 3 * 40
     got, ref = fapkit.read(out), decode_fba(encode_fba(whole))
     assert got.frame_numbers.tolist() == whole.frame_numbers.tolist()
@@ -161,11 +161,11 @@ def test_speech2fap_streams_fba_in_blocks(tmp_path, monkeypatch):
 def test_speech2fap_failure_leaves_no_output(tmp_path, monkeypatch, capsys):
     """An error in the middle of the stream: no output file, no temporary file, the old file
     untouched."""
-    from fapkit.cli import speech2fap
     from fapkit.errors import FapkitError
+    from fapkit.speech import files
     from fapkit.speech.estimator import SpeechToFap
 
-    monkeypatch.setattr(speech2fap, "READ_SECONDS", 0.25)
+    monkeypatch.setattr(files, "READ_SECONDS", 0.25)
     calls = {"n": 0}
     real_feed = SpeechToFap.feed_arrays
 
