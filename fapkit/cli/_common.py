@@ -9,7 +9,6 @@ import math
 import sys
 import warnings
 
-from .. import _files
 from .. import io as fio
 from ..errors import FapkitWarning
 
@@ -30,16 +29,9 @@ def inspect_with_warnings(path):
 
 
 def _read(path, inspect, kw):
-    with _files.open_source(path) as f0:
-        head, f = _files.peek(f0)
-        fmt = fio.detect_format(head, str(path))
-        facts = None
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", FapkitWarning)
-            if inspect and fmt.inspect is not None:
-                seq, facts = fmt.inspect(f, source=str(path))
-            else:
-                seq = fmt.reader(f, source=str(path), **kw)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FapkitWarning)
+        seq, fmt, facts = fio.registry.read_described(path, describe=inspect, **kw)
     messages = [str(w.message) for w in caught if issubclass(w.category, FapkitWarning)]
     for w in caught:  # anything else goes on as usual
         if not issubclass(w.category, FapkitWarning):

@@ -74,7 +74,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import fapkit
     from ..render import render_sequence
-    from ..render.sequence import DEFAULT_BACKGROUND
+    from ..render.sequence import DEFAULT_BACKGROUND, output_frame_count
     from ..render.writers import output_kind
 
     if args.face_points and not args.face:
@@ -95,7 +95,7 @@ def run(args) -> int:
     if not len(seq):
         raise FapkitError(f"{args.input}: the stream has no frames to render")
     fps_out = float(args.fps or seq.fps)
-    n_out = round((seq.duration - float(seq.times[0])) * fps_out)   # as render.output_rows counts
+    n_out = output_frame_count(seq, fps_out)
     if n_out > MAX_OUTPUT_FRAMES:
         fn = seq.frame_numbers
         raise FapkitError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "

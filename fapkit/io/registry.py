@@ -145,6 +145,16 @@ def format_for_output(name: str, format: str | None = None) -> Format:
 def read(path_or_file, format: str | None = None, **kw):
     """Read a FAP stream from a path or file object; the format is detected by content, then
     by extension, unless ``format`` names it. Returns a FapSequence."""
+    return read_described(path_or_file, format, **kw)[0]
+
+
+def read_described(path_or_file, format: str | None = None, *, describe: bool = False, **kw):
+    """Read a FAP stream as ``read`` does and say what it was: ``(FapSequence, Format, facts)``.
+
+    With ``describe``, a format that can describe its encoding (``Format.inspect``, e.g. the
+    bitstream's planes and quantisers) does so in the same single pass over the input (which
+    may be a pipe that cannot be read twice), and ``facts`` is its dict; otherwise ``facts`` is
+    None. ``kw`` go to the reader (not to ``inspect``)."""
     with open_source(path_or_file) as f0:
         name = source_name(path_or_file)
         if format:
@@ -153,7 +163,10 @@ def read(path_or_file, format: str | None = None, **kw):
         else:
             head, f = peek(f0)
             fmt = detect_format(head, name)
-        return fmt.reader(f, source=name, **kw)
+        if describe and fmt.inspect is not None:
+            seq, facts = fmt.inspect(f, source=name)
+            return seq, fmt, facts
+        return fmt.reader(f, source=name, **kw), fmt, None
 
 
 def _named(exc: EncodeError, name: str) -> EncodeError:

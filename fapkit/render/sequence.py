@@ -29,8 +29,25 @@ def default_head():
     return generic_head()
 
 
+def output_frame_count(seq, fps=None) -> int:
+    """How many frames ``render_sequence`` writes: ``round((duration - t0) * fps)``, at least 1,
+    where ``t0`` is the time of the first frame (the output starts there).
+
+    Parameters
+    ----------
+    seq : FapSequence, at least one frame
+    fps : float or None, output frame rate (None: the stream's)
+    """
+    if len(seq) == 0:
+        raise FapkitError("the stream has no frames to render")
+    fps_out = float(seq.fps if fps is None else fps)
+    if not fps_out > 0:
+        raise FapkitError(f"the output frame rate must be positive, got {fps}")
+    return max(1, int(round((seq.duration - float(seq.times[0])) * fps_out)))
+
+
 def output_rows(seq, fps=None) -> np.ndarray:
-    """The stream row each output frame shows, int64 (n_out,).
+    """The stream row each output frame shows, int64 (n_out,) (``output_frame_count``).
 
     Parameters
     ----------
@@ -38,16 +55,12 @@ def output_rows(seq, fps=None) -> np.ndarray:
     fps : float or None, output frame rate (None: the stream's)
 
     Output frame ``k`` is at ``t0 + k / fps`` seconds; it shows the last row whose time is at or
-    before then. There are ``round((duration - t0) * fps)`` output frames.
+    before then.
     """
-    if len(seq) == 0:
-        raise FapkitError("the stream has no frames to render")
+    n_out = output_frame_count(seq, fps)
     fps_out = float(seq.fps if fps is None else fps)
-    if not fps_out > 0:
-        raise FapkitError(f"--fps must be positive, got {fps}")
     times = seq.times
     t0 = float(times[0])
-    n_out = max(1, int(round((seq.duration - t0) * fps_out)))
     t = t0 + np.arange(n_out) / fps_out
     # A small slack so that an output time equal to a frame time (up to rounding) shows it.
     rows = np.searchsorted(times, t + 1e-9 / fps_out, side="right") - 1

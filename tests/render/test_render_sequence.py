@@ -5,7 +5,8 @@ from PIL import Image
 
 from fapkit import FapSequence, spec
 from fapkit.render import Renderer, render_sequence
-from fapkit.render.sequence import output_rows
+from fapkit.errors import FapkitError
+from fapkit.render.sequence import output_frame_count, output_rows
 
 from render_fakehead import FakeHead
 
@@ -21,6 +22,17 @@ def test_output_rows_hold_frames_when_resampling():
     assert len(rows) == 25
     np.testing.assert_array_equal(rows, np.floor(np.arange(25) * 10 / 25).astype(int))
     np.testing.assert_array_equal(output_rows(seq, fps=5), [0, 2, 4, 6, 8])
+
+
+def test_output_frame_count_is_the_number_of_output_rows():
+    seq = FapSequence.from_tracks({"open_jaw": [0, 10, 20]}, 10, frame_numbers=[5, 6, 9])
+    for fps in (None, 3.0, 10.0, 25.0, 0.01):
+        assert output_frame_count(seq, fps) == len(output_rows(seq, fps))
+    assert output_frame_count(seq, 25.0) == 12
+    with pytest.raises(FapkitError, match="output frame rate must be positive, got 0"):
+        output_frame_count(seq, 0)
+    with pytest.raises(FapkitError, match="no frames to render"):
+        output_frame_count(FapSequence.empty(), 25.0)
 
 
 def test_output_rows_start_at_the_first_frame_and_hold_over_gaps():
