@@ -313,6 +313,17 @@ def _lookup(table, key, what):
     raise SpecLookupError(f"no {what} {key!r}: one of {', '.join(r.name for r in table)}")
 
 
+def high_level_field(name: str) -> HighLevelField:
+    """A sub-field of FAP 1 or 2 by its name (``"viseme_blend"``, ``"expression_intensity1"``):
+    its range and coding (spec/high_level_fields.csv)."""
+    for fap_number in (1, 2):
+        for f in high_level_fields(fap_number):
+            if f.name == name:
+                return f
+    names = ", ".join(f.name for k in (1, 2) for f in high_level_fields(k))
+    raise SpecLookupError(f"no high-level field {name!r}: one of {names}")
+
+
 @lru_cache(maxsize=None)
 def high_level_fields(fap_number: int) -> tuple:
     """The sub-fields of FAP 1 (4: viseme) or FAP 2 (6: expression), in file order."""

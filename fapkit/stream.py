@@ -15,8 +15,10 @@ import numpy as np
 from . import spec
 from .errors import FapkitError
 
-NUM_VISEME_FIELDS = 4      # viseme_select1, viseme_select2, viseme_blend, viseme_def
-NUM_EXPRESSION_FIELDS = 6  # expression_select1, intensity1, select2, intensity2, init_face, def
+#: viseme_select1, viseme_select2, viseme_blend, viseme_def (spec/high_level_fields.csv)
+NUM_VISEME_FIELDS = len(spec.high_level_fields(spec.fap("viseme").number))
+#: expression_select1, intensity1, select2, intensity2, init_face, expression_def
+NUM_EXPRESSION_FIELDS = len(spec.high_level_fields(spec.fap("expression").number))
 
 
 @dataclass
@@ -71,9 +73,9 @@ class FapSequence:
         mask = np.asarray(mask, dtype=bool)
         values = np.asarray(values)
         if mask.shape != (n, spec.NUM_FAPS):
-            raise FapkitError(f"mask must have shape ({n}, 68), got {mask.shape}")
+            raise FapkitError(f"mask must have shape ({n}, {spec.NUM_FAPS}), got {mask.shape}")
         if values.shape != (n, spec.NUM_FAPS):
-            raise FapkitError(f"values must have shape ({n}, 68), got {values.shape}")
+            raise FapkitError(f"values must have shape ({n}, {spec.NUM_FAPS}), got {values.shape}")
         if values.dtype.kind == "f":
             if not np.all(np.isfinite(values[mask])):
                 raise FapkitError("values must be finite")
@@ -101,8 +103,8 @@ class FapSequence:
     @classmethod
     def empty(cls, fps=25.0, name="fapkit") -> "FapSequence":
         """A sequence of no frames."""
-        return cls(fps, np.zeros(0, np.int64), np.zeros((0, 68), bool), np.zeros((0, 68), np.int32),
-                   name=name)
+        return cls(fps, np.zeros(0, np.int64), np.zeros((0, spec.NUM_FAPS), bool),
+                   np.zeros((0, spec.NUM_FAPS), np.int32), name=name)
 
     @classmethod
     def from_arrays(cls, values, fps, mask=None, frame_numbers=None, start=0, **kw) -> "FapSequence":
@@ -251,14 +253,20 @@ class FapSequence:
         """``{name: masked track}`` for every low-level FAP used."""
         return {spec.fap(k).name: self.track(k) for k in self.faps_used() if k >= spec.FIRST_LOW_LEVEL}
 
+    def last_sent_rows(self) -> np.ndarray:
+        """For each row and FAP, the row of the last frame up to it that sent the FAP (-1
+        before it is first sent): what a player holds. int64 (n, 68)."""
+        idx = np.where(self.mask, np.arange(len(self))[:, None], -1)
+        if len(idx):
+            np.maximum.accumulate(idx, axis=0, out=idx)
+        return idx
+
     def held(self) -> np.ndarray:
         """Values as a player sees them: a FAP not sent in a frame keeps its last sent value
         (0, the neutral face, before it is first sent). int32 (n, 68), FAPU."""
-        n = len(self)
-        if n == 0:
+        if len(self) == 0:
             return self.values.copy()
-        idx = np.where(self.mask, np.arange(n)[:, None], -1)
-        np.maximum.accumulate(idx, axis=0, out=idx)
+        idx = self.last_sent_rows()
         out = np.take_along_axis(self.values, np.maximum(idx, 0), axis=0)
         out[idx < 0] = 0
         return out

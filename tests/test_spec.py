@@ -128,3 +128,11 @@ def test_columns_are_read_only_arrays():
         q[2] = 5
     with pytest.raises(SpecLookupError):
         spec.bound_column("nonsense")
+
+
+def test_high_level_field_by_name():
+    f = spec.high_level_field("viseme_blend")
+    assert (f.fap, f.index, f.min, f.max) == (1, 2, 0, 63)
+    assert spec.high_level_field("expression_intensity2") == spec.high_level_fields(2)[3]
+    with pytest.raises(SpecLookupError, match="no high-level field 'blend'"):
+        spec.high_level_field("blend")

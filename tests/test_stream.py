@@ -114,3 +114,13 @@ def test_from_frames_inverts_iteration(n, seed):
     s = FapSequence(10, np.cumsum(rng.integers(1, 3, n)), mask, rng.integers(-2000, 2000, (n, 68)),
                     rng.integers(0, 15, (n, 4)), rng.integers(0, 7, (n, 6)))
     assert FapSequence.from_frames(iter(s), 10) == s
+
+
+def test_last_sent_rows_is_what_held_holds():
+    seq = FapSequence.from_tracks({"open_jaw": [5, 6, 7, 8]}, 25)
+    seq.mask[[1, 2], 2] = False
+    rows = seq.last_sent_rows()
+    assert rows[:, 2].tolist() == [0, 0, 0, 3]
+    assert rows[:, 3].tolist() == [-1, -1, -1, -1]
+    assert seq.held()[:, 2].tolist() == [5, 5, 5, 8]
+    assert FapSequence.empty().last_sent_rows().shape == (0, 68)

@@ -1,4 +1,6 @@
 """validate(): each check, driven by the tables."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -97,7 +99,7 @@ def test_finding_text_and_dict():
     assert f.to_dict()["fap_name"] == "open_jaw"
 
 
-CORPUS = __import__("pathlib").Path(__file__).resolve().parents[2] / "shared" / "fap_corpus"
+CORPUS = Path(__file__).resolve().parents[2] / "shared" / "fap_corpus"
 
 
 @pytest.mark.skipif(not CORPUS.is_dir(), reason="../shared/fap_corpus not present")

@@ -103,10 +103,7 @@ def run(args) -> int:
                           f"most {MAX_OUTPUT_FRAMES} (are the frame numbers right?)")
     head = None
     if args.face:
-        try:
-            from ..face import load_head
-        except ImportError:
-            raise FapkitError("--face needs fapkit.face.load_head, which this build lacks") from None
+        from ..face import load_head
         head = load_head(args.face, args.face_points)
     out = render_sequence(seq, args.output, head=head, size=args.size, view=args.view,
                           fps=args.fps, audio=args.audio,

@@ -40,6 +40,8 @@ Everything is deterministic: the same numpy code gives the same arrays, which ar
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 # ------------------------------------------------------------------------------- dimensions
@@ -815,7 +817,7 @@ def build_generic_head() -> dict:
 # ----------------------------------------------------------------------- cached head
 #: Bumped whenever the builder changes; the shipped arrays carry it and are rebuilt if stale.
 BUILD_VERSION = 2
-DATA_PATH = __import__("pathlib").Path(__file__).parent / "data" / "generic_head.npz"
+DATA_PATH = Path(__file__).parent / "data" / "generic_head.npz"
 _CACHE = {}
 
 

@@ -112,11 +112,11 @@ def expression_targets() -> np.ndarray:
 
 
 def _field_max(fap_number: int, name: str) -> int:
-    return next(f.max for f in spec.high_level_fields(fap_number) if f.name == name)
+    return spec.high_level_field(name).max
 
 
 def _check(value, fap_number, name):
-    f = next(f for f in spec.high_level_fields(fap_number) if f.name == name)
+    f = spec.high_level_field(name)
     if not f.min <= int(value) <= f.max:
         raise FapRangeError(f"{name} = {int(value)} is outside {f.min}..{f.max} (spec/high_level_fields.csv)")
     return int(value)

@@ -101,11 +101,7 @@ def _load_builtin() -> None:
     # The built-in codecs register themselves on import; importing here (not at module load)
     # keeps the registry free of import cycles.
     for module in _BUILTIN:
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:  # a codec that fails to import for another reason is a bug
-                raise
+        importlib.import_module(module)
 
 
 def detect_format(head: bytes, name: str = "") -> Format:

@@ -281,15 +281,15 @@ class Renderer:
         for fut in futures:
             fut.result()
 
-    def draw_head(self, head, vertices=None) -> np.ndarray:
+    def draw_head(self, head, vertices=None, **kw) -> np.ndarray:
         """Draw a ``fapkit.face.HeadModel``; ``vertices`` (V, 3) mm replaces its neutral ones
-        (e.g. ``head.deform(values)``). The camera, when not given, is fitted to the neutral
-        head. Returns uint8 (height, width, 4) RGBA."""
+        (e.g. ``head.deform(values)``); ``kw`` as for ``draw`` (markers). The camera, when not
+        given, is fitted to the neutral head. Returns uint8 (height, width, 4) RGBA."""
         if self.camera is None:
             self.fit(head.vertices)
         v = head.vertices if vertices is None else vertices
         return self.draw(v, head.faces, getattr(head, "colors", None), getattr(head, "uv", None),
-                         getattr(head, "texture", None))
+                         getattr(head, "texture", None), **kw)
 
     @property
     def depth(self) -> np.ndarray:

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import spec
+from ..audio import AudioSource
 from ..errors import FapkitError
 from .renderer import Renderer
-from ..audio import AudioSource
 from .writers import open_writer, output_kind
 
 #: Default background: a light grey-blue that sets off skin without the glare of white.
@@ -22,10 +23,7 @@ DEFAULT_BACKGROUND = (0.80, 0.84, 0.88)
 
 def default_head():
     """The head drawn when none is given: ``fapkit.face.generic_head()``."""
-    try:
-        from ..face import generic_head
-    except ImportError as exc:
-        raise FapkitError(f"the generic head is not available in this build ({exc}); pass a head") from None
+    from ..face import generic_head
     return generic_head()
 
 
@@ -67,10 +65,9 @@ def output_rows(seq, fps=None) -> np.ndarray:
     return np.clip(rows, 0, len(seq) - 1)
 
 
-def _held_fields(seq, column, fields):
-    """For each row, the fields of the last row that sent FAP 1 or 2 (None before the first)."""
-    sent = np.where(seq.mask[:, column], np.arange(len(seq)), -1)
-    np.maximum.accumulate(sent, out=sent)
+def _held_fields(sent, fields):
+    """For each row, the fields of the last row that sent FAP 1 or 2 (None before the first);
+    ``sent`` is that FAP's column of ``FapSequence.last_sent_rows``."""
     return [None if s < 0 else fields[s] for s in sent]
 
 
@@ -135,8 +132,6 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
         width, height = (int(s) for s in size)
         renderer = Renderer(width, height, view=view, supersample=supersample,
                             background=background, shading=shading)
-    if renderer.camera is None:
-        renderer.fit(head.vertices)
     markers = _marker_points(head, extra_points)
 
     t0 = float(seq.times[0])
@@ -152,8 +147,9 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
             source = AudioSource(audio, sample_rate, start_s=t0)
 
     held = seq.held().astype(np.float64)
-    visemes = _held_fields(seq, 0, seq.viseme)
-    expressions = _held_fields(seq, 1, seq.expression)
+    sent = seq.last_sent_rows()
+    visemes = _held_fields(sent[:, spec.fap("viseme").index], seq.viseme)
+    expressions = _held_fields(sent[:, spec.fap("expression").index], seq.expression)
     writer = open_writer(out_path, renderer.width, renderer.height, fps_out, audio=source,
                          background=background if background is not None else (1.0, 1.0, 1.0))
     with writer, tqdm(total=len(rows), disable=not progress, unit="frame", desc="render") as bar:
@@ -169,8 +165,7 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                         kw["marker_color"] = opts["color"]
                     if "radius" in opts:
                         kw["marker_radius"] = opts["radius"]
-                image = renderer.draw(vertices, head.faces, getattr(head, "colors", None),
-                                      getattr(head, "uv", None), getattr(head, "texture", None), **kw)
+                image = renderer.draw_head(head, vertices, **kw)
                 last_row = row
             writer.write(image)
             bar.update(1)

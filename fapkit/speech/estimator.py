@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import audio as audio_io
+from .. import audio as audio_io, spec
 from ..errors import FapkitError
-from ..stream import FapSequence
+from ..stream import NUM_VISEME_FIELDS, FapSequence
 from . import audio, postprocess, visemes as vis
 from .features import FeatureExtractor
 from .network import OUTPUT_FAPS, load_network
 
 
-_EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32), np.zeros((0, 4), np.int32))
+_EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
+          np.zeros((0, NUM_VISEME_FIELDS), np.int32))
 
 
 class SpeechToFap:
@@ -68,7 +69,7 @@ class SpeechToFap:
         self._z0 = 0
         self._n_net = 0                     # frames through the network so far
         self._use_head = self.visemes and self.net.has_viseme_head
-        width = len(OUTPUT_FAPS) + (15 if self._use_head else 0)
+        width = len(OUTPUT_FAPS) + (spec.NUM_VISEMES if self._use_head else 0)
         self._p = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _p0 ..
         self._ppause = np.zeros(0, bool)
         self._p0 = 0
@@ -123,7 +124,7 @@ class SpeechToFap:
         out_upto = self._n_net if final else self._n_net - 1
         if out_upto <= self._n_out:
             return (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
-                    np.zeros((0, 4), np.int32))
+                    np.zeros((0, NUM_VISEME_FIELDS), np.int32))
         i0 = self._n_out
         rows = self._p[i0 - self._p0:out_upto - self._p0]
         before = self._p[i0 - 1 - self._p0] if i0 > 0 else self._first
@@ -134,7 +135,7 @@ class SpeechToFap:
         values = postprocess.normalised_to_fapu(normalised)
         pause = self._ppause[i0 - self._p0:out_upto - self._p0]
         if not self.visemes:
-            vis_fields = np.zeros((len(values), 4), np.int32)
+            vis_fields = np.zeros((len(values), NUM_VISEME_FIELDS), np.int32)
         elif self._use_head:
             vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause)
         else:
@@ -214,7 +215,7 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=3
     Parameters
     ----------
     path_or_array : str, os.PathLike, file object, or array_like float (n,) / (n, channels)
-        An audio file (anything soundfile reads) or samples (full scale +-1).
+        An audio file (anything fapkit.audio.open_audio reads) or samples (full scale +-1).
     rate : int, optional
         Sample rate of an array (required for arrays, ignored for files).
     weights, fps, visemes, **kw

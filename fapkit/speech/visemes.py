@@ -235,7 +235,7 @@ def fap1_from_mouth(normalised: np.ndarray, pause: np.ndarray | None = None) -> 
     order = np.argsort(d, axis=1, kind="stable")[:, :2]
     d1 = np.take_along_axis(d, order[:, :1], 1)[:, 0]
     d2 = np.take_along_axis(d, order[:, 1:2], 1)[:, 0]
-    blend_max = spec.high_level_fields(1)[2].max    # viseme_blend range (spec/high_level_fields.csv)
+    blend_max = spec.high_level_field("viseme_blend").max    # spec/high_level_fields.csv
     blend = np.rint(blend_max * d2 / np.maximum(d1 + d2, 1e-12)).astype(np.int32)
     out = np.zeros((len(y), 4), np.int32)
     out[:, 0] = numbers[order[:, 0]]
@@ -269,7 +269,7 @@ def fap1_from_probabilities(prob: np.ndarray, pause: np.ndarray | None = None) -
     order = np.argsort(-prob, axis=1, kind="stable")[:, :2]
     p1 = np.take_along_axis(prob, order[:, :1], 1)[:, 0]
     p2 = np.take_along_axis(prob, order[:, 1:2], 1)[:, 0]
-    blend_max = spec.high_level_fields(1)[2].max
+    blend_max = spec.high_level_field("viseme_blend").max
     out = np.zeros((len(prob), 4), np.int32)
     out[:, 0] = order[:, 0]          # column k is viseme number k
     out[:, 1] = order[:, 1]
