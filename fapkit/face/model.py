@@ -17,6 +17,7 @@ from .. import spec
 from ..errors import FaceModelError, FapkitWarning
 from ..fapu import FapuValues
 from . import deform as _deform
+from . import geometry
 from . import targets as _targets
 
 
@@ -207,26 +208,17 @@ class HeadModel:
         bary = np.asarray(bary, np.float64).reshape(-1, 3)
         if len(tri_ids) != len(bary):
             raise FaceModelError(f"{len(tri_ids)} triangles but {len(bary)} barycentric rows")
-        return np.einsum("mk,mka->ma", bary, verts[self.faces[tri_ids]])
+        return geometry.points_from_barycentric(verts[self.faces[tri_ids]], bary)
 
     def face_normals(self, vertices=None) -> np.ndarray:
         """Unit face normals float64 (F, 3) (zero for degenerate triangles)."""
         verts = self.vertices if vertices is None else np.asarray(vertices, np.float64)
-        t = verts[self.faces]
-        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        ln = np.linalg.norm(n, axis=1, keepdims=True)
-        return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+        return geometry.normals(verts[self.faces])
 
     def vertex_normals(self, vertices=None) -> np.ndarray:
         """Area-weighted unit vertex normals float64 (V, 3)."""
         verts = self.vertices if vertices is None else np.asarray(vertices, np.float64)
-        t = verts[self.faces]
-        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        out = np.zeros_like(verts)
-        for k in range(3):
-            np.add.at(out, self.faces[:, k], n)
-        ln = np.linalg.norm(out, axis=1, keepdims=True)
-        return np.divide(out, ln, out=np.zeros_like(out), where=ln > 0)
+        return geometry.vertex_normals(self.faces, verts[self.faces], len(verts))
 
     def nearest_surface_point(self, points, candidates: int = 12) -> tuple:
         """Closest triangle and barycentric coordinates for points near the neutral mesh (to put
@@ -246,17 +238,18 @@ class HeadModel:
         pts = np.asarray(points, np.float64).reshape(-1, 3)
         if getattr(self, "_kdtree", None) is None:
             self._kdtree = cKDTree(self.vertices)
+            # faces around each vertex: face_of_corner[start[v]:start[v + 1]]
             order = np.argsort(self.faces.ravel(), kind="stable")
-            self._vf = (order // 3, np.searchsorted(self.faces.ravel()[order], np.arange(self.n_vertices + 1)))
+            self._faces_around = (order // 3, np.searchsorted(self.faces.ravel()[order],
+                                                               np.arange(self.n_vertices + 1)))
         _, near = self._kdtree.query(pts, k=min(candidates, self.n_vertices))
         near = np.atleast_2d(near)
         tris, bary = np.zeros(len(pts), np.int64), np.zeros((len(pts), 3))
-        fidx, start = self._vf
-        for m, (p, vs) in enumerate(zip(pts, near)):
-            cand = np.unique(np.concatenate([fidx[start[v]:start[v + 1]] for v in vs]))
-            q, b = _closest_on_triangles(p, self.vertices[self.faces[cand]])
-            k = int(np.argmin(np.sum((q - p) ** 2, axis=1)))
-            tris[m], bary[m] = cand[k], b[k]
+        face_of_corner, start = self._faces_around
+        for m, (p, near_vertices) in enumerate(zip(pts, near)):
+            cand = np.unique(np.concatenate([face_of_corner[start[v]:start[v + 1]] for v in near_vertices]))
+            k, tri_bary = geometry.nearest_triangle(self.vertices[self.faces[cand]], p)
+            tris[m], bary[m] = cand[k], tri_bary
         return tris, bary
 
     def info(self) -> dict:
@@ -268,35 +261,3 @@ class HeadModel:
     def __repr__(self) -> str:
         return f"HeadModel({self.name!r}, {self.n_vertices} vertices, {self.n_faces} triangles)"
 
-
-def _closest_on_triangles(p, tri):
-    """Closest points on triangles (k, 3, 3) to point p (3,): points (k, 3), barycentric (k, 3)."""
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    nn = np.einsum("ij,ij->i", n, n)
-    nn = np.where(nn > 0, nn, 1.0)
-    # projection onto the plane, barycentric by areas
-    w = p - a
-    v_ = np.einsum("ij,ij->i", np.cross(w, ac), n) / nn
-    u_ = np.einsum("ij,ij->i", np.cross(ab, w), n) / nn
-    bary = np.stack([1 - v_ - u_, v_, u_], axis=1)
-    inside = np.all(bary >= 0, axis=1)
-    best = np.einsum("ik,ikj->ij", bary, tri)
-    # outside: the closest point on one of the three edges
-    out = ~inside
-    if out.any():
-        cands, cb = [], []
-        for i0, i1 in ((0, 1), (1, 2), (2, 0)):
-            e0, e1 = tri[out, i0], tri[out, i1]
-            d = e1 - e0
-            t = np.clip(np.einsum("ij,ij->i", p - e0, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
-            cands.append(e0 + t[:, None] * d)
-            bb = np.zeros((out.sum(), 3))
-            bb[:, i0], bb[:, i1] = 1 - t, t
-            cb.append(bb)
-        cands, cb = np.stack(cands, 1), np.stack(cb, 1)
-        k = np.argmin(np.sum((cands - p) ** 2, axis=2), axis=1)
-        r = np.arange(out.sum())
-        best[out], bary[out] = cands[r, k], cb[r, k]
-    return best, bary

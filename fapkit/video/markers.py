@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from ..errors import FaceModelError, FapkitError, FapkitWarning
+from ..face import geometry
 
 #: Paper 3.1: connected regions smaller than five pixels are removed.
 MIN_REGION_PIXELS = 5
@@ -513,19 +514,16 @@ def snap_to_surface(head, points, faces=None):
     triangles : ndarray, int64 (m,)
     bary : ndarray, float64 (m, 3)
     """
-    V = np.asarray(head.vertices, np.float64)
-    F = np.asarray(head.faces, np.int64)
+    vertices = np.asarray(head.vertices, np.float64)
     if faces is None:
         faces = skin_faces(head)
     faces = np.asarray(faces, np.int64)
-    a, b, c = V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]]
+    triangles = vertices[np.asarray(head.faces, np.int64)[faces]]
     tris, bars = [], []
     for p in np.asarray(points, np.float64):
-        q, w = _closest_on_triangles(p, a, b, c)
-        d = np.einsum("ij,ij->i", q - p, q - p)
-        j = int(np.argmin(d))
-        tris.append(int(faces[j]))
-        bars.append(w[j])
+        k, bary = geometry.nearest_triangle(triangles, p)
+        tris.append(int(faces[k]))
+        bars.append(bary)
     return np.asarray(tris, np.int64), np.asarray(bars, np.float64)
 
 
@@ -539,44 +537,6 @@ def skin_faces(head) -> np.ndarray:
     skin = np.zeros(len(head.vertices), bool)
     skin[np.asarray(parts["skin"], np.int64)] = True
     return np.flatnonzero(skin[F].all(axis=1))
-
-
-def _closest_on_triangles(p, a, b, c):
-    """Closest points on many triangles to one point p: (k, 3) points and (k, 3) barycentrics.
-
-    Projects p on each triangle's plane, clamps the barycentric coordinates to the triangle by
-    falling back to the three edges when outside.
-    """
-    ab, ac, ap = b - a, c - a, p - a
-    d00 = np.einsum("ij,ij->i", ab, ab)
-    d01 = np.einsum("ij,ij->i", ab, ac)
-    d11 = np.einsum("ij,ij->i", ac, ac)
-    d20 = np.einsum("ij,ij->i", ap, ab)
-    d21 = np.einsum("ij,ij->i", ap, ac)
-    den = d00 * d11 - d01 * d01
-    den = np.where(np.abs(den) < 1e-300, 1e-300, den)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    u = 1 - v - w
-    bary = np.stack([u, v, w], axis=1)
-    inside = (bary >= 0).all(axis=1)
-    best_q = a + v[:, None] * ab + w[:, None] * ac
-    best_d = np.where(inside, np.einsum("ij,ij->i", best_q - p, best_q - p), np.inf)
-    best_w = bary.copy()
-    # edges: (a,b) -> (1-s, s, 0), (a,c) -> (1-s, 0, s), (b,c) -> (0, 1-s, s)
-    for e0, e1, i0, i1 in ((a, b, 0, 1), (a, c, 0, 2), (b, c, 1, 2)):
-        e = e1 - e0
-        s = np.clip(np.einsum("ij,ij->i", p - e0, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0, 1)
-        q = e0 + s[:, None] * e
-        d = np.einsum("ij,ij->i", q - p, q - p)
-        better = ~inside & (d < best_d)
-        best_d = np.where(better, d, best_d)
-        best_q[better] = q[better]
-        ww = np.zeros_like(bary)
-        ww[:, i0] = 1 - s
-        ww[:, i1] = s
-        best_w[better] = ww[better]
-    return best_q, best_w
 
 
 # The generic layout (like the paper's figure 4): 22 markers round the mouth, on the chin, the

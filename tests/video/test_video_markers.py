@@ -90,12 +90,17 @@ def test_layout_file_round_trip_and_errors(tmp_path):
         mk.read_layout(p)
 
 
-def test_closest_point_on_triangles():
-    a = np.array([[0.0, 0, 0]]); b = np.array([[1.0, 0, 0]]); c = np.array([[0.0, 1, 0]])
-    q, w = mk._closest_on_triangles(np.array([0.2, 0.3, 5.0]), a, b, c)
-    assert np.allclose(q, [[0.2, 0.3, 0]]) and np.allclose(w, [[0.5, 0.2, 0.3]])
-    q, w = mk._closest_on_triangles(np.array([2.0, -1.0, 0.0]), a, b, c)   # beyond corner b
-    assert np.allclose(q, [[1, 0, 0]]) and np.allclose(w, [[0, 1, 0]])
+def test_snap_to_surface_finds_the_triangle_under_a_point():
+    # (the closest-point arithmetic itself is tested in tests/face/test_face_geometry.py)
+    class Sheet:   # two triangles of the unit square, z = 0, and one far away
+        vertices = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [9, 9, 9], [9, 8, 9], [8, 9, 9]])
+        faces = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]])
+        parts = {}
+    tri, bary = mk.snap_to_surface(Sheet, np.array([[0.8, 0.1, 2.0], [0.1, 0.8, -1.0], [2.0, 0.5, 0.0]]))
+    assert tri.tolist() == [0, 1, 0]
+    assert np.allclose(bary, [[0.2, 0.7, 0.1], [0.2, 0.1, 0.7], [0.0, 0.5, 0.5]])
+    tri, _ = mk.snap_to_surface(Sheet, np.array([[0.8, 0.1, 2.0]]), faces=[1, 2])
+    assert tri.tolist() == [1]
 
 
 def test_centre_of_gravity_next_to_a_dark_region():
