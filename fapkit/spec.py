@@ -114,8 +114,7 @@ class FeaturePoint:
     @property
     def key(self) -> tuple:
         """(group, index) for sorting: 2.10 comes after 2.9."""
-        g, n = self.name.split(".")
-        return (int(g), int(n))
+        return feature_point_key(self.name)
 
 
 @dataclass(frozen=True)
@@ -237,6 +236,16 @@ def _feature_points() -> dict:
 def feature_points() -> tuple:
     """All 84 feature points, in the standard's order (2.1 .. 11.6)."""
     return tuple(_feature_points().values())
+
+
+def feature_point_key(name: str) -> tuple:
+    """Sort key of a feature point name: ``(group, index)`` as ints, so 2.10 comes after 2.9.
+
+    Names that are not "group.index" sort after all others (``(10**6, 0)``), so a file's
+    stray labels can be sorted with the points instead of raising.
+    """
+    group, _, index = str(name).partition(".")
+    return (int(group), int(index)) if group.isdigit() and index.isdigit() else (10 ** 6, 0)
 
 
 def feature_point(name: str) -> FeaturePoint:

@@ -98,6 +98,7 @@ def test_every_low_level_fap_is_consistent():
 def test_feature_point_and_fapu_lookups():
     assert spec.feature_point("2.1").description.startswith("bottom of the chin")
     assert sorted(spec.feature_points(), key=lambda p: p.key)[-1].name == "11.6"
+    assert sorted(["2.10", "x", "11.1", "2.9"], key=spec.feature_point_key) == ["2.9", "2.10", "11.1", "x"]
     with pytest.raises(SpecLookupError, match="no feature point '12.1'"):
         spec.feature_point("12.1")
     mns = spec.fapu("mns")

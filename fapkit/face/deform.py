@@ -288,7 +288,7 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
             rigid[np.asarray(parts[name])] = True
 
     # ---- controls and eq. 3 weights
-    controls = [k for k in sorted(fp_vertex, key=lambda s: tuple(int(t) for t in s.split(".")))
+    controls = [k for k in sorted(fp_vertex, key=spec.feature_point_key)
                 if k not in _FREE_POINTS and k not in _FOLLOWERS and k not in _RIGID_POINTS
                 and not rigid[fp_vertex[k]]]
     anchors = np.asarray(hints.get("anchors", []), np.int64)
@@ -300,7 +300,7 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
             uniq.append(k)
     controls = uniq
     cv = np.array([fp_vertex[k] for k in controls], np.int64)
-    radii = np.array([_RADIUS_ES0.get(int(k.split(".")[0]), 0.4) * es0 for k in controls])
+    radii = np.array([_RADIUS_ES0.get(spec.feature_point_key(k)[0], 0.4) * es0 for k in controls])
     rows, cols, vals = [], [], []
     psis = []
     for j, (v0, r) in enumerate(zip(cv, radii)):

@@ -76,7 +76,7 @@ class HeadModel:
         pts = {spec.feature_point(k).name: np.asarray(p, np.float64).reshape(3) for k, p in feature_points.items()}
         for k, i in self.fp_vertex.items():
             pts.setdefault(k, self.vertices[i].copy())
-        self.feature_points = dict(sorted(pts.items(), key=lambda kv: tuple(int(t) for t in kv[0].split("."))))
+        self.feature_points = dict(sorted(pts.items(), key=lambda item: spec.feature_point_key(item[0])))
         self.fapu = fapu if fapu is not None else FapuValues.from_feature_points(self.feature_points)
         problems = self.fapu.problems()
         if problems:

@@ -128,7 +128,7 @@ class FeaturePointSet:
 
     def names(self) -> list:
         """Feature points that have coordinates or a vertex index, in the standard's order."""
-        return sorted(set(self.points) | set(self.vertex_indices), key=_fp_key)
+        return sorted(set(self.points) | set(self.vertex_indices), key=spec.feature_point_key)
 
     def as_array(self, names=None) -> np.ndarray:
         """Coordinates of ``names`` (default: all points with coordinates), float64 (k, 3),
@@ -137,13 +137,8 @@ class FeaturePointSet:
         return np.array([self.points[n] for n in names], dtype=np.float64).reshape(-1, 3)
 
 
-def _fp_key(name: str) -> tuple:
-    g, _, n = name.partition(".")
-    return (int(g), int(n)) if g.isdigit() and n.isdigit() else (10 ** 6, 0)
-
-
 def _sorted(d: dict) -> dict:
-    return {k: d[k] for k in sorted(d, key=_fp_key)}
+    return {k: d[k] for k in sorted(d, key=spec.feature_point_key)}
 
 
 def _fapu_needed() -> set:
