@@ -11,6 +11,10 @@ class FapkitError(Exception):
     """Root of all fapkit errors."""
 
 
+class ArgumentError(FapkitError, ValueError):
+    """bad argument value"""
+
+
 class DecodeError(FapkitError, ValueError):
     """Input bytes or text that do not follow the format.
 
@@ -96,3 +100,7 @@ class RangeWarning(FapkitWarning):
 
 class AudioWarning(FapkitWarning):
     """Audio input was converted or looks suspicious (stereo mixed down, resampled, clipped)."""
+
+
+class MarkerWarning(FapkitWarning):
+    """Marker detection tolerated something (thresholds far from the frame, blobs missing)."""

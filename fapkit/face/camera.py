@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ArgumentError
+
 
 @dataclass
 class Camera:
@@ -71,11 +73,11 @@ class Camera:
 
     @classmethod
     def from_string(cls, text: str, width: int, height: int) -> "Camera":
-        """From ``"fx,fy,cx,cy"`` (the CLI's ``--camera``)."""
+        """From ``"fx,fy,cx,cy"`` (the CLI's ``--camera``); ArgumentError when it is not that."""
         try:
             fx, fy, cx, cy = (float(v) for v in text.split(","))
         except ValueError:
-            raise ValueError(f"--camera wants fx,fy,cx,cy (four numbers), got {text!r}") from None
+            raise ArgumentError(f"a camera is given as \"fx,fy,cx,cy\" (four numbers), got {text!r}") from None
         return cls(width, height, fx, fy, cx, cy)
 
     @classmethod

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..errors import FaceModelError, FapkitError, FapkitWarning
+from ..errors import ArgumentError, DecodeError, FaceModelError, MarkerWarning
 from ..face import geometry
 
 #: Paper 3.1: connected regions smaller than five pixels are removed.
@@ -41,10 +41,6 @@ RING = 2
 # Status codes of a detection (per marker and frame).
 FOUND, LOST, MERGED, OUTLIER = 0, 1, 2, 3
 STATUS_NAMES = {FOUND: "found", LOST: "lost", MERGED: "merged", OUTLIER: "outlier"}
-
-
-class MarkerWarning(FapkitWarning):
-    """Marker detection tolerated something (thresholds far from the frame, blobs missing)."""
 
 
 # ---------------------------------------------------------------------------- pixel test
@@ -95,7 +91,7 @@ def auto_thresholds(image, n_markers=22, min_pixels=MIN_REGION_PIXELS):
     s = rgb.sum(axis=1)
     lit = s[s > 0]
     if lit.size == 0:
-        raise FapkitError("cannot choose marker thresholds: the frame is black")
+        raise ArgumentError("cannot choose marker thresholds: the frame is black")
     t2 = 0.25 * float(np.median(lit))
     bright = s > t2
     chroma = rgb[bright, 1] / s[bright]
@@ -377,7 +373,7 @@ def detect_in_windows(image, centers, half=DEFAULT_WINDOW, t1=DEFAULT_T1, t2=DEF
     """
     img = np.ascontiguousarray(np.asarray(image)[..., :3])
     if img.dtype != np.uint8:
-        raise FapkitError(f"frames must be uint8 RGB, got {img.dtype}")
+        raise ArgumentError(f"frames must be uint8 RGB, got {img.dtype}")
     c = np.ascontiguousarray(centers, dtype=np.float64)
     m = len(c)
     uv = np.empty((m, 2))
@@ -448,18 +444,20 @@ def read_layout(path, head=None) -> MarkerLayout:
 
     Raises
     ------
-    FapkitError
+    DecodeError
         Naming the file and the marker, when an entry is malformed.
+    ArgumentError
+        When markers are given by position and no ``head`` is.
     """
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
-        from ..errors import DecodeError
         raise DecodeError(f"not JSON: {exc.msg}", source=str(path), line=exc.lineno) from None
     entries = data.get("markers") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not entries:
-        raise FapkitError(f"{path}: a marker layout is {{\"markers\": [{{\"name\", \"triangle\", \"bary\"}}, ...]}}")
+        raise DecodeError("a marker layout is {\"markers\": [{\"name\", \"triangle\", \"bary\"}, ...]}",
+                          source=str(path))
     names, tris, bary, points = [], [], [], {}
     for i, e in enumerate(entries):
         name = str(e.get("name", f"m{i}"))
@@ -467,7 +465,7 @@ def read_layout(path, head=None) -> MarkerLayout:
         if "position" in e:
             p = np.asarray(e["position"], np.float64)
             if p.shape != (3,):
-                raise FapkitError(f"{path}: marker {name}: position must be [x, y, z] in mm")
+                raise DecodeError(f"marker {name}: position must be [x, y, z] in mm", source=str(path))
             points[i] = p
             tris.append(-1)
             bary.append((1.0, 0.0, 0.0))
@@ -476,20 +474,20 @@ def read_layout(path, head=None) -> MarkerLayout:
             t = int(e["triangle"])
             w = np.asarray(e["bary"], np.float64)
         except (KeyError, TypeError, ValueError):
-            raise FapkitError(f"{path}: marker {name}: needs \"triangle\" (int) and \"bary\" (3 numbers) "
-                              "or \"position\"") from None
+            raise DecodeError(f"marker {name}: needs \"triangle\" (int) and \"bary\" (3 numbers) "
+                              "or \"position\"", source=str(path)) from None
         if w.shape != (3,) or not np.isfinite(w).all() or abs(w.sum() - 1) > 1e-3 or (w < -1e-3).any():
-            raise FapkitError(f"{path}: marker {name}: bary must be 3 non-negative numbers summing to 1, "
-                              f"got {e['bary']}")
+            raise DecodeError(f"marker {name}: bary must be 3 non-negative numbers summing to 1, "
+                              f"got {e['bary']}", source=str(path))
         tris.append(t)
         bary.append(tuple(w / w.sum()))
     if len(set(names)) != len(names):
-        raise FapkitError(f"{path}: marker names must be unique")
+        raise DecodeError("marker names must be unique", source=str(path))
     tris = np.asarray(tris, np.int64)
     bary = np.asarray(bary, np.float64)
     if points:
         if head is None:
-            raise FapkitError(f"{path}: markers given by position need a head to snap onto")
+            raise ArgumentError(f"{path}: markers given by position need a head to snap onto")
         idx = sorted(points)
         t, b = snap_to_surface(head, np.stack([points[i] for i in idx]))
         tris[idx], bary[idx] = t, b

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from video_synth import draw_discs
-from fapkit.errors import FapkitError
+from fapkit.errors import ArgumentError, DecodeError, FapkitWarning, MarkerWarning
 from fapkit.video import markers as mk
 
 
@@ -71,7 +71,8 @@ def test_auto_thresholds_separate_markers_from_skin():
 
 def test_auto_thresholds_warn_without_green():
     img = np.full((50, 50, 3), (200, 150, 120), np.uint8)
-    with pytest.warns(mk.MarkerWarning, match="no clearly green"):
+    assert mk.MarkerWarning is MarkerWarning and issubclass(MarkerWarning, FapkitWarning)
+    with pytest.warns(MarkerWarning, match="no clearly green"):
         assert mk.auto_thresholds(img) == (mk.DEFAULT_T1, mk.DEFAULT_T2)
 
 
@@ -83,11 +84,29 @@ def test_layout_file_round_trip_and_errors(tmp_path):
     assert back.names == ["a", "b"] and back.triangles.tolist() == [3, 7]
     assert np.allclose(back.bary, layout.bary)
     p.write_text(json.dumps({"markers": [{"name": "a", "triangle": 1, "bary": [0.5, 0.6, 0.1]}]}))
-    with pytest.raises(FapkitError, match="marker a: bary must be 3 non-negative numbers summing to 1"):
+    with pytest.raises(DecodeError, match="marker a: bary must be 3 non-negative numbers summing to 1"):
         mk.read_layout(p)
     p.write_text("{nope")
-    with pytest.raises(FapkitError, match="l.json, line 1: not JSON"):
+    with pytest.raises(DecodeError, match="l.json, line 1: not JSON"):
         mk.read_layout(p)
+    for markers, message in (
+            ([], "l.json: a marker layout is"),
+            ([{"name": "a", "position": [1, 2]}], r"l.json: marker a: position must be \[x, y, z\] in mm"),
+            ([{"name": "a", "triangle": "x", "bary": [1, 0, 0]}], 'l.json: marker a: needs "triangle"'),
+            ([{"name": "a", "triangle": 1, "bary": [1, 0, 0]}] * 2, "l.json: marker names must be unique")):
+        p.write_text(json.dumps({"markers": markers}))
+        with pytest.raises(DecodeError, match=message):
+            mk.read_layout(p)
+    p.write_text(json.dumps({"markers": [{"name": "a", "position": [1, 2, 3]}]}))
+    with pytest.raises(ArgumentError, match="l.json: markers given by position need a head to snap onto"):
+        mk.read_layout(p)
+
+
+def test_bad_frames_are_argument_errors():
+    with pytest.raises(ArgumentError, match="cannot choose marker thresholds: the frame is black"):
+        mk.auto_thresholds(np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match="frames must be uint8 RGB, got float64"):
+        mk.detect_in_windows(np.zeros((8, 8, 3)), np.zeros((1, 2)))
 
 
 def test_snap_to_surface_finds_the_triangle_under_a_point():
