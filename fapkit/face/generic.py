@@ -40,7 +40,12 @@ Everything is deterministic: the same numpy code gives the same arrays, which ar
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
+
 import numpy as np
+
+from . import geometry
 
 # ------------------------------------------------------------------------------- dimensions
 # Design frame: y = 0 at pupil height, z = 0 near the ear; shifted to 7.1 at the end. Values are
@@ -207,6 +212,7 @@ class _Mesh:
         self.parts = {}
 
     def add(self, name, verts, faces, colors):
+        """Add a part whose ``faces`` index its own ``verts``; returns its first vertex."""
         verts = np.asarray(verts, np.float64)
         base = self.n
         self.v.append(verts)
@@ -216,11 +222,26 @@ class _Mesh:
         self.n += len(verts)
         return base
 
+    def add_attached(self, name, verts, faces, colors):
+        """Add a part whose ``faces`` are already in the mesh's numbering (they join the part to
+        vertices added before, as the mouth cavity joins the lip slit); returns its first vertex."""
+        base = self.n
+        self.v.append(verts)
+        self.f.append(faces)
+        self.c.append(colors)
+        self.parts[name] = np.arange(base, base + len(verts))
+        self.n += len(verts)
+        return base
+
+    def vertices(self) -> np.ndarray:
+        """All vertices added so far, float64 (n, 3), mm."""
+        return np.concatenate(self.v)
+
 
 def _orient(verts, faces, outward_of=None, inward_to=None):
     """Flip the winding of all ``faces`` when most normals point the wrong way."""
     tri = verts[faces]
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm = geometry.cross(tri)
     cen = tri.mean(axis=1)
     if outward_of is not None:
         score = np.einsum("ij,ij->i", nrm, cen - outward_of(cen))
@@ -231,9 +252,18 @@ def _orient(verts, faces, outward_of=None, inward_to=None):
 
 def _orient_closed(verts, faces):
     """Flip a closed part's winding when its signed volume is negative (normals inward)."""
-    t = verts[faces]
-    vol = np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0
-    return faces if vol > 0 else faces[:, ::-1].copy()
+    return faces if geometry.signed_volume(verts[faces]) > 0 else faces[:, ::-1].copy()
+
+
+def _ring_band(ring_a, ring_b):
+    """Triangles joining two closed rings of vertex ids (same length), two per segment."""
+    faces = []
+    count = len(ring_a)
+    for j in range(count):
+        j2 = (j + 1) % count
+        faces.append((ring_a[j], ring_a[j2], ring_b[j2]))
+        faces.append((ring_a[j], ring_b[j2], ring_b[j]))
+    return faces
 
 
 def _uv_sphere(n_lat_angles, n_lon):
@@ -265,19 +295,55 @@ def _uv_sphere(n_lat_angles, n_lon):
     return V, np.array(faces), np.concatenate(ring)
 
 
-def build_generic_head() -> dict:
-    """Build the generic head's arrays.
+# ------------------------------------------------------------------------------ the parts
+@dataclass
+class _Skin:
+    """The skin grid (rows of constant height, columns of constant azimuth) and its slits.
 
-    Returns
-    -------
-    dict with
-        ``vertices`` float64 (V, 3) mm, ``faces`` int32 (F, 3), ``colors`` float32 (V, 3),
-        ``parts`` dict name -> int32 indices, ``fp_vertex`` dict FP -> vertex index,
-        ``fp_position`` dict FP -> float64 (3,) for points that are not vertices (7.1),
-        ``rig`` dict of extra rigging hints (eye centres, slit pairs, jaw weights) used by
-        :func:`fapkit.face.deform.build_rig`.
+    ``X``, ``Y``, ``Z`` are float64 (rows, columns) in mm (design frame); a slit is the list of
+    columns between its two corner columns on the slit's row. ``grid_ids`` and ``lower_ids``
+    number the skin's own vertices (pole first); ``base`` is the skin's first vertex in the mesh.
     """
-    m = _Mesh()
+
+    rows: np.ndarray
+    cos_azimuth: np.ndarray
+    X: np.ndarray
+    Y: np.ndarray
+    Z: np.ndarray
+    front: np.ndarray           # 0..1: how much of the face's height field a grid vertex takes
+    bottom_z: float             # z of the neck's bottom centre
+    r_eye: int
+    r_mouth: int
+    front_cols: np.ndarray      # columns facing forward (cos azimuth > 0.3)
+    mouth_in: list
+    mouth_lc: int               # the +x (left) corner column of the mouth
+    mouth_rc: int
+    eyes: dict                  # "l"/"r" -> (inner columns, +x corner, -x corner, pupil column)
+    lower_y: dict = field(default_factory=dict)   # (row, col) -> y of the slit's lower duplicate
+    grid: np.ndarray = None     # (rows, columns, 3) after the face and the eye slits
+    grid_ids: np.ndarray = None
+    lower_ids: dict = field(default_factory=dict)
+    base: int = 0
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.rows)
+
+    @property
+    def n_cols(self) -> int:
+        return len(self.cos_azimuth)
+
+    def grid_vertex(self, r, c):
+        """Mesh vertex of grid row r, column c (the upper one on a slit)."""
+        return self.base + self.grid_ids[r, c]
+
+    def lower_vertex(self, r, c):
+        """Mesh vertex of the lower duplicate of slit vertex (r, c)."""
+        return self.base + self.lower_ids[(r, c)]
+
+
+def _skin_grid() -> _Skin:
+    """Cross-sections on the rows and columns, and the columns of the mouth and eye slits."""
     rows = _rows()
     cols = _columns()
     nr, nc = len(rows), len(cols)
@@ -312,56 +378,67 @@ def build_generic_head() -> dict:
     eyes = {}
     for side, tag in ((1.0, "l"), (-1.0, "r")):
         eyes[tag] = slit_cols(r_eye, side * EYE_X, EYE_HALF)
+    return _Skin(rows=rows, cos_azimuth=ca, X=X, Y=Y, Z=Z, front=front, bottom_z=zc[-1], r_eye=r_eye,
+                 r_mouth=r_mouth, front_cols=c_front, mouth_in=mouth_in, mouth_lc=mouth_lc,
+                 mouth_rc=mouth_rc, eyes=eyes)
 
-    # Open the eye slits: lids pushed apart to the iris diameter at the pupil (section 1 of
-    # data-model.md: "eyelids tangent to the iris"); the push fades over DPUSH mm so rows keep
-    # their order.
-    DPUSH = 11.0
-    dup_y = {}   # (row, col) of a slit vertex -> y of its lower duplicate
+
+def _open_eye_slits(skin: _Skin) -> None:
+    """Open the eye slits: lids pushed apart to the iris diameter at the pupil (section 1 of
+    data-model.md: "eyelids tangent to the iris"); the push fades over ``push_depth`` mm so rows
+    keep their order. Moves ``skin.Y``, fills ``skin.lower_y`` and the eyes' pupil columns."""
+    rows, X, Y, r_eye = skin.rows, skin.X, skin.Y, skin.r_eye
+    push_depth = 11.0
     for tag, side in (("l", 1.0), ("r", -1.0)):
-        inner, lc, rc = eyes[tag]
+        inner, lc, rc = skin.eyes[tag]
         x_in = X[r_eye, inner]
         xc = side * EYE_X
         t = np.clip((X[r_eye] - xc) / (abs(X[r_eye, lc] - X[r_eye, rc]) / 2.0), -1.0, 1.0)
         # almond: the upper lid peaks slightly towards the nose
         up = IRIS_R * (1.0 - t ** 2) ** 0.75 * (1.0 - 0.06 * t * side)
         lo = IRIS_R * (1.0 - t ** 2) ** 0.9
-        span = np.zeros(nc, bool)
+        span = np.zeros(skin.n_cols, bool)
         span[inner] = True
         # the pupil sits exactly between the lids at the centre column
         c_mid = inner[int(np.argmin(np.abs(x_in - xc)))]
         up = np.where(span, up, 0.0)
         lo = np.where(span, lo, 0.0)
         up[c_mid] = lo[c_mid] = IRIS_R
-        for r in range(nr):
+        for r in range(skin.n_rows):
             d = rows[r] - rows[r_eye]
-            if 0 < d < DPUSH:
-                Y[r] += up * (1 - d / DPUSH)
-            elif -DPUSH < d < 0:
-                Y[r] -= lo * (1 + d / DPUSH)
+            if 0 < d < push_depth:
+                Y[r] += up * (1 - d / push_depth)
+            elif -push_depth < d < 0:
+                Y[r] -= lo * (1 + d / push_depth)
         Y[r_eye] += up
         for c in inner:
-            dup_y[(r_eye, c)] = rows[r_eye] - lo[c]
-        eyes[tag] = (inner, lc, rc, c_mid)
+            skin.lower_y[(r_eye, c)] = rows[r_eye] - lo[c]
+        skin.eyes[tag] = (inner, lc, rc, c_mid)
 
-    # front z from the height field (with eye sockets) where the face is
+
+def _skin_part(skin: _Skin) -> tuple:
+    """The skin's vertices float64 (n, 3) and outward faces int (m, 3): the front z from the
+    height field (with eye sockets), the grid capped at the skull's top and the neck's bottom,
+    and the lower duplicates of the slit vertices."""
+    X, Y, front = skin.X, skin.Y, skin.front
+    nr, nc = skin.n_rows, skin.n_cols
     Zf = _skin_z(X, Y)
-    Z = np.where(front > 0, (1 - front) * Z + front * np.maximum(Zf, Z - 50), Z)
+    Z = np.where(front > 0, (1 - front) * skin.Z + front * np.maximum(Zf, skin.Z - 50), skin.Z)
 
-    # ---- skin vertex list: pole, grid, bottom centre, then lower duplicates of slit vertices
+    # vertex list: pole, grid, bottom centre, then lower duplicates of slit vertices
     grid = np.stack([X, Y, Z], axis=-1)
     gid = 1 + np.arange(nr * nc).reshape(nr, nc)
     verts = [np.array([[0.0, TOP_Y, -10.0]]), grid.reshape(-1, 3),
-             np.array([[0.0, NECK_Y, zc[-1]]])]
+             np.array([[0.0, NECK_Y, skin.bottom_z]])]
     bottom = 1 + nr * nc
     nxt = bottom + 1
     lower = {}
-    slits = [(r_mouth, mouth_in)] + [(r_eye, eyes[t][0]) for t in ("l", "r")]
+    slits = [(skin.r_mouth, skin.mouth_in)] + [(skin.r_eye, skin.eyes[t][0]) for t in ("l", "r")]
     for r, inner in slits:
         for c in inner:
             p0 = grid[r, c].copy()
-            if (r, c) in dup_y:
-                p0[1] = dup_y[(r, c)]
+            if (r, c) in skin.lower_y:
+                p0[1] = skin.lower_y[(r, c)]
                 p0[2] = _skin_z(p0[0], p0[1]) if front[r, c] >= 1 else p0[2]
             verts.append(p0[None])
             lower[(r, c)] = nxt
@@ -386,8 +463,12 @@ def build_generic_head() -> dict:
     head_centre = lambda cen: np.stack([np.zeros(len(cen)), np.clip(cen[:, 1], -150, 40),
                                         np.full(len(cen), -10.0)], axis=1)
     skin_f = _orient(skin_v, skin_f, outward_of=head_centre)
+    skin.Z, skin.grid, skin.grid_ids, skin.lower_ids = Z, grid, gid, lower
+    return skin_v, skin_f
 
-    # ---- skin colours: skin, lips, brows, hair, nostrils
+
+def _skin_colors(skin_v) -> np.ndarray:
+    """Colours float64 (n, 3) of the skin vertices: skin, lips, brows, hair, nostrils."""
     xs, ys, zs = skin_v[:, 0], skin_v[:, 1], skin_v[:, 2]
     az = np.arctan2(xs, zs - (-10.0))
     col = np.tile(SKIN, (len(skin_v), 1))
@@ -420,33 +501,40 @@ def build_generic_head() -> dict:
     # nostrils: darker patches under the nose
     nw = np.clip(1.4 * _gauss(ax, ys, 6.5, NOSE_Y + 2.0, 3.0, 1.8), 0, 1) * frontal * (ys < NOSE_Y + 5)
     col = col * (1 - nw[:, None]) + NOSTRIL * nw[:, None]
-    skin_c = col
-    sbase = m.add("skin", skin_v, skin_f, skin_c)
+    return col
 
-    def gv(r, c):
-        return sbase + gid[r, c]
 
-    def lv(r, c):
-        return sbase + lower[(r, c)]
+@dataclass
+class _MouthCavity:
+    loop: list          # the slit loop: ("c" corner | "u" upper | "l" lower, column)
+    ring_ids: list      # int arrays (L,): ring 0 is the slit itself (skin vertices)
+    centre: int         # the vertex closing the back wall
+    lower: np.ndarray   # cavity vertices below the slit (they follow the jaw)
+    upper: np.ndarray
 
-    # ---- mouth cavity: rings extruded inward from the lip slit loop
-    loop = [("c", mouth_lc)] + [("u", c) for c in sorted(mouth_in, key=lambda c: -X[r_mouth, c])] \
-        + [("c", mouth_rc)] + [("l", c) for c in sorted(mouth_in, key=lambda c: X[r_mouth, c])]
-    loop_ids = [gv(r_mouth, c) if s != "l" else lv(r_mouth, c) for s, c in loop]
-    loop_pos = np.array([grid[r_mouth, c] for _, c in loop])
-    side = np.array([{"u": 1.0, "l": -1.0, "c": 0.0}[s] for s, _ in loop])
-    xcorner = abs(X[r_mouth, mouth_lc])
+
+def _mouth_cavity(m: _Mesh, skin: _Skin) -> _MouthCavity:
+    """Rings extruded inward from the lip slit loop, closed at the back; normals into the mouth."""
+    X, r_mouth, mouth_in = skin.X, skin.r_mouth, skin.mouth_in
+    loop = [("c", skin.mouth_lc)] + [("u", c) for c in sorted(mouth_in, key=lambda c: -X[r_mouth, c])] \
+        + [("c", skin.mouth_rc)] + [("l", c) for c in sorted(mouth_in, key=lambda c: X[r_mouth, c])]
+    loop_ids = [skin.grid_vertex(r_mouth, c) if s != "l" else skin.lower_vertex(r_mouth, c) for s, c in loop]
+    loop_pos = np.array([skin.grid[r_mouth, c] for _, c in loop])
+    lip_side = np.array([{"u": 1.0, "l": -1.0, "c": 0.0}[s] for s, _ in loop])
+    xcorner = abs(X[r_mouth, skin.mouth_lc])
+    # (depth behind the slit, half height, width scale, colour) of each ring
     rings_spec = [(1.8, 2.2, 1.0, LIPS * 0.85), (4.0, 5.0, 1.0, LIP_INNER), (7.0, 11.0, 1.03, CAVITY * 1.4),
                   (13.0, 15.0, 1.1, CAVITY), (24.0, 16.5, 1.05, CAVITY), (36.0, 13.0, 0.85, CAVITY * 0.8),
                   (45.0, 7.0, 0.5, CAVITY * 0.6)]
     cav_v, cav_c = [], []
-    for d, h, s, cc in rings_spec:
+    for depth, half_height, width_scale, color in rings_spec:
         e = (1.0 - np.clip(np.abs(loop_pos[:, 0]) / xcorner, 0, 1) ** 2) ** 0.35
-        ring = np.stack([loop_pos[:, 0] * s, MOUTH_Y + side * h * e, loop_pos[:, 2] - d], axis=1)
+        ring = np.stack([loop_pos[:, 0] * width_scale, MOUTH_Y + lip_side * half_height * e,
+                         loop_pos[:, 2] - depth], axis=1)
         # corner points of the first rings sit a little inside the corner so no face is flat
-        ring[side == 0, 0] *= min(1.0, s) * (1 - 0.03 * d / 10)
+        ring[lip_side == 0, 0] *= min(1.0, width_scale) * (1 - 0.03 * depth / 10)
         cav_v.append(ring)
-        cav_c.append(np.tile(cc, (len(ring), 1)))
+        cav_c.append(np.tile(color, (len(ring), 1)))
     L = len(loop)
     back_z = loop_pos[:, 2].max() - 50.0
     cav_v.append(np.array([[0.0, MOUTH_Y, back_z]]))
@@ -458,11 +546,7 @@ def build_generic_head() -> dict:
     ring_ids = [np.array(loop_ids)] + [cbase + k * L + np.arange(L) for k in range(len(rings_spec))]
     cf = []
     for k in range(len(ring_ids) - 1):
-        A, Bq = ring_ids[k], ring_ids[k + 1]
-        for j in range(L):
-            j2 = (j + 1) % L
-            cf.append((A[j], A[j2], Bq[j2]))
-            cf.append((A[j], Bq[j2], Bq[j]))
+        cf += _ring_band(ring_ids[k], ring_ids[k + 1])
     centre = cbase + len(cav_v) - 1
     for j in range(L):
         cf.append((ring_ids[-1][j], ring_ids[-1][(j + 1) % L], centre))
@@ -470,24 +554,27 @@ def build_generic_head() -> dict:
     allv = np.concatenate(m.v + [cav_v])
     axis_pt = lambda cen: np.stack([np.zeros(len(cen)), np.full(len(cen), MOUTH_Y), cen[:, 2]], axis=1)
     cf = _orient(allv, cf, inward_to=axis_pt)
-    m.v.append(cav_v)
-    m.f.append(cf)
-    m.c.append(cav_c)
-    m.parts["mouth_cavity"] = np.arange(cbase, cbase + len(cav_v))
-    m.n += len(cav_v)
-    cav_lower = np.concatenate([ring_ids[k][side < 0] for k in range(1, len(ring_ids))])
-    cav_upper = np.concatenate([ring_ids[k][side > 0] for k in range(1, len(ring_ids))])
+    m.add_attached("mouth_cavity", cav_v, cf, cav_c)
+    cav_lower = np.concatenate([ring_ids[k][lip_side < 0] for k in range(1, len(ring_ids))])
+    cav_upper = np.concatenate([ring_ids[k][lip_side > 0] for k in range(1, len(ring_ids))])
+    return _MouthCavity(loop, ring_ids, centre, cav_lower, cav_upper)
 
-    # ---- eye sockets: two rings from each lid margin towards the eyeball centre, so no line of
-    # sight through the gap between lid and eyeball reaches the inside of the head. The first
-    # ring shows as a dark lash line along the margin; the second lies inside the eyeball.
+
+def _eye_sockets(m: _Mesh, skin: _Skin) -> dict:
+    """Two rings from each lid margin towards the eyeball centre, so no line of sight through
+    the gap between lid and eyeball reaches the inside of the head. The first ring shows as a
+    dark lash line along the margin; the second lies inside the eyeball.
+
+    Returns "l"/"r" -> (the margin loop as ("c"|"u"|"l", column), ring vertex ids).
+    """
+    X, r_eye = skin.X, skin.r_eye
     socket_rings = {}
     for tag, sgn in (("l", 1.0), ("r", -1.0)):
-        inner, lc, rc, c_mid = eyes[tag]
+        inner, lc, rc, _ = skin.eyes[tag]
         loop_e = [("c", lc)] + [("u", c) for c in sorted(inner, key=lambda c: -X[r_eye, c])] \
             + [("c", rc)] + [("l", c) for c in sorted(inner, key=lambda c: X[r_eye, c])]
-        ids0 = [gv(r_eye, c) if s_ != "l" else lv(r_eye, c) for s_, c in loop_e]
-        allv = np.concatenate(m.v)
+        ids0 = [skin.grid_vertex(r_eye, c) if s_ != "l" else skin.lower_vertex(r_eye, c) for s_, c in loop_e]
+        allv = m.vertices()
         centre_e = np.array([sgn * EYE_X, 0.0, EYE_Z])
         P0 = allv[ids0]
         ring_v = []
@@ -500,25 +587,22 @@ def build_generic_head() -> dict:
         rids = [np.array(ids0)] + [base + k * Ls + np.arange(Ls) for k in range(3)]
         sf = []
         for k in range(3):
-            A_, B_ = rids[k], rids[k + 1]
-            for j in range(Ls):
-                j2 = (j + 1) % Ls
-                sf.append((A_[j], A_[j2], B_[j2]))
-                sf.append((A_[j], B_[j2], B_[j]))
+            sf += _ring_band(rids[k], rids[k + 1])
         # closed behind the eyeball: every line of sight through the lids ends on eye or socket
         for j in range(Ls):
             sf.append((rids[3][j], rids[3][(j + 1) % Ls], base + 3 * Ls))
         sf = np.array(sf)
         gaze = lambda cen, ce=centre_e: np.stack([np.full(len(cen), ce[0]), np.full(len(cen), ce[1]), cen[:, 2]], 1)
         sf = _orient(np.concatenate([allv, rv]), sf, inward_to=gaze)
-        m.v.append(rv)
-        m.f.append(sf)
-        m.c.append(np.concatenate([np.tile(BROW * 0.8, (Ls, 1)), np.tile(SOCKET, (2 * Ls + 1, 1))]))
-        m.parts[f"{tag}_eye_socket"] = np.arange(base, base + len(rv))
-        m.n += len(rv)
+        m.add_attached(f"{tag}_eye_socket", rv, sf,
+                       np.concatenate([np.tile(BROW * 0.8, (Ls, 1)), np.tile(SOCKET, (2 * Ls + 1, 1))]))
         socket_rings[tag] = (loop_e, rids)
+    return socket_rings
 
-    # ---- eyeballs
+
+def _eyeballs(m: _Mesh) -> dict:
+    """Spheres with the pole (the pupil's centre) at the front; pupil and iris borders are
+    latitude rings. Returns "l"/"r" -> dict(centre float64 (3,), pupil vertex)."""
     a_p = np.arcsin(IRIS_R / 3.0 / EYEBALL_R)
     a_i = np.arcsin(IRIS_R / EYEBALL_R)
     lat = np.array([0.85 * a_p, 1.08 * a_p, 0.6 * a_i, 0.96 * a_i, 1.06 * a_i, np.radians(45), np.radians(70),
@@ -531,10 +615,22 @@ def build_generic_head() -> dict:
         ev = centre_e + EYEBALL_R * sv
         ec = np.array([ring_col.get(int(k), SCLERA) for k in ring])
         base = m.add(f"{tag}_eyeball", ev, _orient_closed(ev, sfc), ec)
-        eye_info[tag] = dict(centre=centre_e, pupil=base, rings=ring.copy(), base=base)
+        eye_info[tag] = dict(centre=centre_e, pupil=base)
+    return eye_info
 
-    # ---- teeth: arches of rectangular cross-section
-    z_lip = grid[r_mouth, 0, 2]
+
+@dataclass
+class _Teeth:
+    upper_base: int     # first vertex of each arch
+    lower_base: int
+    mid_station: int    # the front centre station (4 vertices per station)
+    boundary_y: float   # y between the arches, mm (design frame)
+    front_z: float      # z of the arches' front centre
+
+
+def _teeth(m: _Mesh, skin: _Skin) -> _Teeth:
+    """Upper and lower teeth: arches of rectangular cross-section behind the lips."""
+    z_lip = skin.grid[skin.r_mouth, 0, 2]
     t_b = MOUTH_Y - 0.6
     z0 = z_lip - 8.0
 
@@ -576,9 +672,14 @@ def build_generic_head() -> dict:
 
     ut_base, mid_st = arch(t_b + 10.0, t_b, "upper_teeth", TEETH)
     lt_base, _ = arch(t_b - 0.3, t_b - 9.5, "lower_teeth", TEETH * 0.97)
+    return _Teeth(ut_base, lt_base, mid_st, t_b, z0)
 
-    # ---- tongue: flattened ellipsoid, tip raised to the boundary between the teeth
-    tv, tf, tring = _uv_sphere(np.radians(np.linspace(14, 166, 11)), 18)
+
+def _tongue(m: _Mesh, teeth: _Teeth) -> tuple:
+    """A flattened ellipsoid, tip raised to the boundary between the teeth.
+    Returns (first vertex, centre float64 (3,) mm in the design frame)."""
+    t_b, z0 = teeth.boundary_y, teeth.front_z
+    tv, tf, _ = _uv_sphere(np.radians(np.linspace(14, 166, 11)), 18)
     semi = np.array([16.5, 6.0, 20.0])
     tip_z = z0 - 3.6
     tcen = np.array([0.0, t_b - 8.5, tip_z - semi[2]])
@@ -591,13 +692,17 @@ def build_generic_head() -> dict:
     tf = _orient_closed(tpos, tf)
     shade = 0.85 + 0.15 * (tv[:, 1] > 0)
     tg_base = m.add("tongue", tpos, tf, TONGUE[None] * shade[:, None])
+    return tg_base, tcen
 
-    # ---- ears: flattened, dished ellipsoids standing out at the back edge
-    ev_, ef_, ering = _uv_sphere(np.radians(np.linspace(15, 165, 9)), 18)
+
+def _ears(m: _Mesh) -> dict:
+    """Flattened, dished ellipsoids standing out at the back edge of the head's sides.
+    Returns "l"/"r" -> dict(base, pos (n, 3), nloc (n,): thickness coordinate, < 0 inside)."""
+    ev_, ef_, _ = _uv_sphere(np.radians(np.linspace(15, 165, 9)), 18)
     ear_info = {}
     for tag, sgn in (("l", 1.0), ("r", -1.0)):
         y_e, z_e = -22.0, -17.0
-        Wy, Fy, By, zcy, py = _section(np.array([y_e]))
+        Wy, _, By, zcy, py = _section(np.array([y_e]))
         dz = abs(z_e - zcy[0]) / By[0]
         x_skin = Wy[0] * (1 - dz ** py[0]) ** (1 / py[0])
         beta = np.radians(22.0)
@@ -619,66 +724,94 @@ def build_generic_head() -> dict:
             ef = ef[:, ::-1]
         ef = _orient_closed(pos, ef)
         base = m.add(f"{tag}_ear", pos, ef, np.tile(EAR, (len(pos), 1)))
-        ear_info[tag] = dict(base=base, pos=pos, uloc=uloc, vloc=vloc, nloc=nloc)
+        ear_info[tag] = dict(base=base, pos=pos, nloc=nloc)
+    return ear_info
 
-    V = np.concatenate(m.v)
-    Fc = np.concatenate(m.f)
-    Cc = np.concatenate(m.c)
 
-    # ---- feature points (spec/feature_points.csv wording; data-model.md section 8)
-    fp = {}
-    skin_ids = m.parts["skin"]
-    grid_front = np.array([gv(r, c) for r in range(nr) for c in range(nc) if ca[c] > 0.2])
+# ------------------------------------------------------------------------- feature points
+# (spec/feature_points.csv wording; data-model.md section 8). Each function adds its points to
+# ``fp`` (name -> vertex) in the order the shipped arrays list them.
+def _nearest_on_grid(V, pool, x, y):
+    """The vertex of ``pool`` nearest (x, y) in the x-y plane (the face seen from the front)."""
+    d = (V[pool, 0] - x) ** 2 + (V[pool, 1] - y) ** 2
+    return int(pool[np.argmin(d)])
 
-    def near(x, y, pool=grid_front):
-        d = (V[pool, 0] - x) ** 2 + (V[pool, 1] - y) ** 2
-        return int(pool[np.argmin(d)])
 
-    def near3(p, pool):
-        return int(pool[np.argmin(np.sum((V[pool] - np.asarray(p)) ** 2, axis=1))])
+def _nearest(V, p, pool):
+    """The vertex of ``pool`` nearest the point p (3,)."""
+    return int(pool[np.argmin(np.sum((V[pool] - np.asarray(p)) ** 2, axis=1))])
 
+
+def _front_grid(skin: _Skin) -> np.ndarray:
+    """Grid vertices facing forward (cos azimuth > 0.2), where the face's points are picked."""
+    return np.array([skin.grid_vertex(r, c) for r in range(skin.n_rows) for c in range(skin.n_cols)
+                     if skin.cos_azimuth[c] > 0.2])
+
+
+def _mouth_and_chin_points(fp, V, skin: _Skin, skin_ids) -> tuple:
+    """Group 2: chin, inner lip contour, jaw. Returns the columns of 2.6 and 2.7."""
+    gv, lv, X, rows = skin.grid_vertex, skin.lower_vertex, skin.X, skin.rows
+    r_mouth, mouth_in = skin.r_mouth, skin.mouth_in
+    grid_front = _front_grid(skin)
     c0 = 0  # the front column (azimuth 0)
     r_chin = int(np.argmin(np.abs(rows - (CHIN_Y + 1.0))))
     fp["2.1"] = gv(r_chin, c0)
     fp["2.2"] = gv(r_mouth, c0)
     fp["2.3"] = lv(r_mouth, c0)
-    fp["2.4"] = gv(r_mouth, mouth_lc)
-    fp["2.5"] = gv(r_mouth, mouth_rc)
-    xm_l, xm_r = X[r_mouth, mouth_lc] / 2.0, X[r_mouth, mouth_rc] / 2.0
+    fp["2.4"] = gv(r_mouth, skin.mouth_lc)
+    fp["2.5"] = gv(r_mouth, skin.mouth_rc)
+    xm_l, xm_r = X[r_mouth, skin.mouth_lc] / 2.0, X[r_mouth, skin.mouth_rc] / 2.0
     c26 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_l))
     c27 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_r))
     fp["2.6"], fp["2.7"] = gv(r_mouth, c26), gv(r_mouth, c27)
     fp["2.8"], fp["2.9"] = lv(r_mouth, c26), lv(r_mouth, c27)
-    fp["2.10"] = near(0.0, -101.0)
-    fp["2.11"], fp["2.12"] = near(15.0, -113.0), near(-15.0, -113.0)
-    fp["2.13"] = near3((52.0, -94.0, -12.0), skin_ids)
-    fp["2.14"] = near3((-52.0, -94.0, -12.0), skin_ids)
+    fp["2.10"] = _nearest_on_grid(V, grid_front, 0.0, -101.0)
+    fp["2.11"], fp["2.12"] = _nearest_on_grid(V, grid_front, 15.0, -113.0), _nearest_on_grid(V, grid_front, -15.0, -113.0)
+    fp["2.13"] = _nearest(V, (52.0, -94.0, -12.0), skin_ids)
+    fp["2.14"] = _nearest(V, (-52.0, -94.0, -12.0), skin_ids)
+    return c26, c27
+
+
+def _eye_points(fp, V, skin: _Skin, eye_info) -> None:
+    """Group 3: lids, pupils, eye corners, lid contours."""
+    grid_front = _front_grid(skin)
     for tag, upper, lower_, pupil, outer, inner_, lo_out, up_out in (
             ("l", "3.1", "3.3", "3.5", "3.7", "3.11", "3.9", "3.13"),
             ("r", "3.2", "3.4", "3.6", "3.12", "3.8", "3.10", "3.14")):
-        inner, lc, rc, c_mid = eyes[tag]
-        fp[upper] = gv(r_eye, c_mid)
-        fp[lower_] = lv(r_eye, c_mid)
+        _, lc, rc, c_mid = skin.eyes[tag]
+        fp[upper] = skin.grid_vertex(skin.r_eye, c_mid)
+        fp[lower_] = skin.lower_vertex(skin.r_eye, c_mid)
         fp[pupil] = eye_info[tag]["pupil"]
         # "left corner" is the +x corner: the outer one of the left eye, the inner of the right
-        fp[outer if tag == "l" else inner_] = gv(r_eye, lc)
-        fp[inner_ if tag == "l" else outer] = gv(r_eye, rc)
+        fp[outer if tag == "l" else inner_] = skin.grid_vertex(skin.r_eye, lc)
+        fp[inner_ if tag == "l" else outer] = skin.grid_vertex(skin.r_eye, rc)
         xc = V[fp[upper], 0]
-        fp[lo_out] = near(xc, -IRIS_R - 4.5)
-        fp[up_out] = near(xc, IRIS_R + 4.0)
+        fp[lo_out] = _nearest_on_grid(V, grid_front, xc, -IRIS_R - 4.5)
+        fp[up_out] = _nearest_on_grid(V, grid_front, xc, IRIS_R + 4.0)
+
+
+def _brow_cheek_nose_points(fp, V, skin: _Skin) -> None:
+    """Groups 4, 5, 9 (nose) and the hairline 11.1-11.3, at design-frame (x, y) positions."""
+    grid_front = _front_grid(skin)
     for name, x, y in (("4.1", 17.0, 14.5), ("4.2", -17.0, 14.5), ("4.3", 31.0, 21.0), ("4.4", -31.0, 21.0),
                        ("4.5", 47.0, 15.5), ("4.6", -47.0, 15.5), ("5.1", 40.0, -46.0), ("5.2", -40.0, -46.0),
                        ("5.3", 44.0, -20.0), ("5.4", -44.0, -20.0), ("9.1", 15.5, -45.0), ("9.2", -15.5, -45.0),
                        ("9.4", -8.5, -49.5), ("9.5", 8.5, -49.5), ("9.6", -7.0, -2.0), ("9.7", 7.0, -2.0),
                        ("9.12", 0.0, -24.0), ("9.13", 8.0, -26.0), ("9.14", -8.0, -26.0), ("9.15", 0.0, NOSE_Y),
                        ("11.1", 0.0, 62.0), ("11.2", -38.0, 54.0), ("11.3", 38.0, 54.0)):
-        fp[name] = near(x, y)
+        fp[name] = _nearest_on_grid(V, grid_front, x, y)
     # nose tip: the most forward vertex of the front column
-    colv = np.array([gv(r, c0) for r in range(nr)])
+    colv = np.array([skin.grid_vertex(r, 0) for r in range(skin.n_rows)])
     fp["9.3"] = int(colv[np.argmax(V[colv, 2])])
-    # outer lip contour: border curves at the chosen columns, corners one column outside the slit
+
+
+def _outer_lip_points(fp, V, skin: _Skin, c26, c27) -> None:
+    """Group 8: the outer lip contour on the vermilion border curves (as coloured by
+    ``_skin_colors``), corners one column outside the slit."""
+    X, r_mouth, c_front = skin.X, skin.r_mouth, skin.front_cols
+
     def border_vertex(c, y_target):
-        ids = np.array([gv(r, c) for r in range(nr)])
+        ids = np.array([skin.grid_vertex(r, c) for r in range(skin.n_rows)])
         return int(ids[np.argmin(np.abs(V[ids, 1] - y_target))])
 
     def top_b(x):
@@ -690,11 +823,11 @@ def build_generic_head() -> dict:
         t = min(abs(x) / (MOUTH_HALF + 2.5), 1)
         return MOUTH_Y - 9.0 * (1 - t * t) ** 0.55
 
-    fp["8.1"] = border_vertex(c0, top_b(0.0))
-    fp["8.2"] = border_vertex(c0, bot_b(0.0))
-    c_ol = min((c for c in c_front if X[r_mouth, c] > X[r_mouth, mouth_lc]), key=lambda c: X[r_mouth, c])
-    c_or = max((c for c in c_front if X[r_mouth, c] < X[r_mouth, mouth_rc]), key=lambda c: X[r_mouth, c])
-    fp["8.3"], fp["8.4"] = gv(r_mouth, c_ol), gv(r_mouth, c_or)
+    fp["8.1"] = border_vertex(0, top_b(0.0))
+    fp["8.2"] = border_vertex(0, bot_b(0.0))
+    c_ol = min((c for c in c_front if X[r_mouth, c] > X[r_mouth, skin.mouth_lc]), key=lambda c: X[r_mouth, c])
+    c_or = max((c for c in c_front if X[r_mouth, c] < X[r_mouth, skin.mouth_rc]), key=lambda c: X[r_mouth, c])
+    fp["8.3"], fp["8.4"] = skin.grid_vertex(r_mouth, c_ol), skin.grid_vertex(r_mouth, c_or)
     for name, c in (("8.5", c26), ("8.6", c27)):
         fp[name] = border_vertex(c, top_b(X[r_mouth, c]))
     for name, c in (("8.7", c26), ("8.8", c27)):
@@ -703,41 +836,55 @@ def build_generic_head() -> dict:
     c810 = min(c_front, key=lambda c: abs(X[r_mouth, c] - 6.0))
     fp["8.9"] = border_vertex(c89, top_b(-6.0))
     fp["8.10"] = border_vertex(c810, top_b(6.0))
+
+
+def _teeth_tongue_points(fp, V, teeth: _Teeth, tongue_ids, tongue_base, tongue_centre) -> None:
+    """9.8-9.11 on the teeth, group 6 on the tongue."""
     # teeth (front centre station of each arch: corners 0 = outer top, 1 = outer bottom)
-    fp["9.8"] = ut_base + 4 * mid_st + 0
-    fp["9.10"] = ut_base + 4 * mid_st + 1
-    fp["9.11"] = lt_base + 4 * mid_st + 0
-    fp["9.9"] = lt_base + 4 * mid_st + 1
+    fp["9.8"] = teeth.upper_base + 4 * teeth.mid_station + 0
+    fp["9.10"] = teeth.upper_base + 4 * teeth.mid_station + 1
+    fp["9.11"] = teeth.lower_base + 4 * teeth.mid_station + 0
+    fp["9.9"] = teeth.lower_base + 4 * teeth.mid_station + 1
     # tongue: tip (front pole), body centre (top, middle), borders (widest points)
-    tids = m.parts["tongue"]
-    fp["6.1"] = tg_base + 0
-    top_pool = tids[np.abs(V[tids, 0]) < 3]
-    fp["6.2"] = near3((0.0, V[top_pool, 1].max(), tcen[2] + 2.0), top_pool)
-    fp["6.3"] = int(tids[np.argmax(V[tids, 0])])
-    fp["6.4"] = int(tids[np.argmin(V[tids, 0])])
+    fp["6.1"] = tongue_base + 0
+    top_pool = tongue_ids[np.abs(V[tongue_ids, 0]) < 3]
+    fp["6.2"] = _nearest(V, (0.0, V[top_pool, 1].max(), tongue_centre[2] + 2.0), top_pool)
+    fp["6.3"] = int(tongue_ids[np.argmax(V[tongue_ids, 0])])
+    fp["6.4"] = int(tongue_ids[np.argmin(V[tongue_ids, 0])])
+
+
+def _ear_and_hair_points(fp, V, skin: _Skin, parts, ear_info) -> None:
+    """Group 10 on the ears; 11.4-11.6 on the skull (the hair is painted on)."""
     for tag, top, back, lobe, low_c, up_c in (("l", "10.1", "10.3", "10.5", "10.7", "10.9"),
                                                ("r", "10.2", "10.4", "10.6", "10.8", "10.10")):
-        ids = m.parts[f"{tag}_ear"]
+        ids = parts[f"{tag}_ear"]
         fp[top] = int(ids[np.argmax(V[ids, 1])])
         fp[lobe] = int(ids[np.argmin(V[ids, 1])])
         fp[back] = int(ids[np.argmin(V[ids, 2])])
         ei = ear_info[tag]
         inner_side = ids[ei["nloc"] < 0]
-        fp[low_c] = near3(ei["pos"][0] * 0 + np.array([V[fp[lobe], 0], V[fp[lobe], 1] + 8.0, V[fp[lobe], 2] + 6.0]),
-                          inner_side)
-        fp[up_c] = near3(np.array([V[fp[top], 0], V[fp[top], 1] - 10.0, V[fp[top], 2] + 8.0]), inner_side)
-    fp["11.4"] = sbase + 0            # the top pole
-    fp["11.5"] = sbase + 0            # hair is painted on: no thickness above 11.4
-    back_col = nc // 2
-    fp["11.6"] = gv(int(np.argmin(np.abs(rows - 12.0))), back_col)
+        fp[low_c] = _nearest(V, ei["pos"][0] * 0 + np.array([V[fp[lobe], 0], V[fp[lobe], 1] + 8.0,
+                                                             V[fp[lobe], 2] + 6.0]), inner_side)
+        fp[up_c] = _nearest(V, np.array([V[fp[top], 0], V[fp[top], 1] - 10.0, V[fp[top], 2] + 8.0]), inner_side)
+    fp["11.4"] = skin.base + 0            # the top pole
+    fp["11.5"] = skin.base + 0            # hair is painted on: no thickness above 11.4
+    back_col = skin.n_cols // 2
+    fp["11.6"] = skin.grid_vertex(int(np.argmin(np.abs(skin.rows - 12.0))), back_col)
 
-    # ---- rigging hints for deform.build_rig (design frame, shifted below)
-    lip_pairs = np.array([[gv(r_mouth, c), lv(r_mouth, c)] for c in mouth_in])
-    eye_pairs = {t: np.array([[gv(r_eye, c), lv(r_eye, c)] for c in eyes[t][0]]) for t in ("l", "r")}
-    # grid chains above/below each slit vertex, for spreading contact corrections
+
+# --------------------------------------------------------------------------- rigging hints
+def _contact_and_lid_chains(skin: _Skin, mouth: _MouthCavity, socket_rings) -> tuple:
+    """The slit pairs with the grid chains above and below each slit vertex (for spreading
+    contact corrections and for closing the eyelids), including the lip and socket rings that
+    follow their slit vertex. Returns (lip pairs int (P, 2) of (upper, lower), contact, lid chains)."""
+    gv, lv, rows, nc = skin.grid_vertex, skin.lower_vertex, skin.rows, skin.n_cols
+    r_mouth, r_eye = skin.r_mouth, skin.r_eye
+    lip_pairs = np.array([[gv(r_mouth, c), lv(r_mouth, c)] for c in skin.mouth_in])
+    eye_pairs = {t: np.array([[gv(r_eye, c), lv(r_eye, c)] for c in skin.eyes[t][0]]) for t in ("l", "r")}
+
     def chain(r0, c, up, depth):
         out = []
-        rr = range(r0 - 1, -1, -1) if up else range(r0 + 1, nr)
+        rr = range(r0 - 1, -1, -1) if up else range(r0 + 1, skin.n_rows)
         for r in rr:
             d = abs(rows[r] - rows[r0])
             if d >= depth:
@@ -748,7 +895,7 @@ def build_generic_head() -> dict:
     contact = []
     for pairs, r0, depth in [(lip_pairs, r_mouth, 7.0), (eye_pairs["l"], r_eye, 5.0), (eye_pairs["r"], r_eye, 5.0)]:
         for (u, l_) in pairs:
-            c = int((u - sbase - 1) % nc)
+            c = int((u - skin.base - 1) % nc)
             up_chain = [(u, 1.0)] + chain(r0, c, True, depth)
             lo_chain = [(l_, 1.0)] + chain(r0, c, False, depth)
             contact.append((up_chain, lo_chain))
@@ -757,12 +904,12 @@ def build_generic_head() -> dict:
     for tag in ("l", "r"):
         lid_chains[tag] = []
         for (u, l_) in eye_pairs[tag]:
-            c = int((u - sbase - 1) % nc)
+            c = int((u - skin.base - 1) % nc)
             lid_chains[tag].append(([(int(u), 1.0)] + chain(r_eye, c, True, 10.0),
                                     [(int(l_), 1.0)] + chain(r_eye, c, False, 6.0)))
         # the socket rings turn with their margin vertex (closing) and take its contact push
         loop_e, rids = socket_rings[tag]
-        col_pos = {c: i for i, c in enumerate(eyes[tag][0])}
+        col_pos = {c: i for i, c in enumerate(skin.eyes[tag][0])}
         first = {"l": 1, "r": 1 + len(eye_pairs["l"])}[tag] - 1 + len(lip_pairs)
         for k in (1, 2, 3):
             for j, (s_, c) in enumerate(loop_e):
@@ -773,22 +920,63 @@ def build_generic_head() -> dict:
                 contact[first + i][0 if s_ == "u" else 1].append((int(rids[k][j]), 1.0))
     # the lip rings (inner lip surface) follow their slit vertex in contact corrections
     for k in (1, 2):
-        ids = ring_ids[k]
-        for j, (s, c) in enumerate(loop):
+        ids = mouth.ring_ids[k]
+        for j, (s, c) in enumerate(mouth.loop):
             if s == "c":
                 continue
-            i = mouth_in.index(c)
+            i = skin.mouth_in.index(c)
             target = contact[i][0] if s == "u" else contact[i][1]
             target.append((int(ids[j]), 1.0 if k == 1 else 0.8))
+    return lip_pairs, contact, lid_chains
 
+
+def build_generic_head() -> dict:
+    """Build the generic head's arrays.
+
+    Returns
+    -------
+    dict with
+        ``vertices`` float64 (V, 3) mm, ``faces`` int32 (F, 3), ``colors`` float32 (V, 3),
+        ``parts`` dict name -> int32 indices, ``fp_vertex`` dict FP -> vertex index,
+        ``fp_position`` dict FP -> float64 (3,) for points that are not vertices (7.1),
+        ``rig`` dict of extra rigging hints (eye centres, slit pairs, jaw weights) used by
+        :func:`fapkit.face.deform.build_rig`.
+    """
+    m = _Mesh()
+    skin = _skin_grid()
+    _open_eye_slits(skin)
+    skin_v, skin_f = _skin_part(skin)
+    skin.base = m.add("skin", skin_v, skin_f, _skin_colors(skin_v))
+    mouth = _mouth_cavity(m, skin)
+    socket_rings = _eye_sockets(m, skin)
+    eye_info = _eyeballs(m)
+    teeth = _teeth(m, skin)
+    tg_base, tcen = _tongue(m, teeth)
+    ear_info = _ears(m)
+
+    V = np.concatenate(m.v)
+    Fc = np.concatenate(m.f)
+    Cc = np.concatenate(m.c)
+
+    fp = {}
+    skin_ids = m.parts["skin"]
+    c26, c27 = _mouth_and_chin_points(fp, V, skin, skin_ids)
+    _eye_points(fp, V, skin, eye_info)
+    _brow_cheek_nose_points(fp, V, skin)
+    _outer_lip_points(fp, V, skin, c26, c27)
+    _teeth_tongue_points(fp, V, teeth, m.parts["tongue"], tg_base, tcen)
+    _ear_and_hair_points(fp, V, skin, m.parts, ear_info)
+
+    # ---- rigging hints for deform.build_rig (design frame, shifted below)
+    lip_pairs, contact, lid_chains = _contact_and_lid_chains(skin, mouth, socket_rings)
     shift = SPINE
     V = V - shift
     rig = dict(
         eye_centres={t: eye_info[t]["centre"] - shift for t in ("l", "r")},
         contact=contact,
         lid_chains=lid_chains,
-        jaw_one=np.concatenate([lip_pairs[:, 1], cav_lower, m.parts["lower_teeth"], m.parts["tongue"]]),
-        jaw_zero=np.concatenate([lip_pairs[:, 0], cav_upper, m.parts["upper_teeth"]]),
+        jaw_one=np.concatenate([lip_pairs[:, 1], mouth.lower, m.parts["lower_teeth"], m.parts["tongue"]]),
+        jaw_zero=np.concatenate([lip_pairs[:, 0], mouth.upper, m.parts["upper_teeth"]]),
         jaw_region_one=np.array([i for i in skin_ids if abs(V[i, 0]) < 34 and -118 < V[i, 1] + shift[1] < MOUTH_Y - 16
                                  and V[i, 2] + shift[2] > 30]),
         jaw_region_zero=np.array([i for i in skin_ids if (V[i, 1] + shift[1] > MOUTH_Y + 9 and V[i, 2] + shift[2] > 0)
@@ -797,7 +985,7 @@ def build_generic_head() -> dict:
         anchors=np.concatenate([
             np.array([i for i in skin_ids if V[i, 2] + shift[2] < -8 or V[i, 1] + shift[1] > 80
                       or V[i, 1] + shift[1] < -135]),
-            ring_ids[-1], [centre],
+            mouth.ring_ids[-1], [mouth.centre],
             np.array([i for i in m.parts["tongue"] if V[i, 2] + shift[2] < tcen[2] - 8]),
             np.concatenate([ear_info[t]["base"] + np.where(ear_info[t]["nloc"] < -1.5)[0] for t in ("l", "r")]),
         ]).astype(np.int64),
@@ -815,7 +1003,7 @@ def build_generic_head() -> dict:
 # ----------------------------------------------------------------------- cached head
 #: Bumped whenever the builder changes; the shipped arrays carry it and are rebuilt if stale.
 BUILD_VERSION = 2
-DATA_PATH = __import__("pathlib").Path(__file__).parent / "data" / "generic_head.npz"
+DATA_PATH = Path(__file__).parent / "data" / "generic_head.npz"
 _CACHE = {}
 
 
