@@ -237,6 +237,25 @@ def _component_of(labels, vertex):
     return np.where(labels == labels[vertex])[0]
 
 
+@dataclass
+class _RigInput:
+    """What every stage of :func:`build_rig` reads: the mesh, its edge graph and the points."""
+
+    V: np.ndarray            # float64 (V, 3), model units
+    graph: sp.csr_matrix     # edge lengths (V, V)
+    labels: np.ndarray       # connected component of each vertex, int (V,)
+    fp_vertex: dict          # FP -> vertex index
+    pos: dict                # FP -> float64 (3,): every known point (on the mesh or not)
+    fapu: object
+    parts: dict
+    hints: dict
+    es0: float               # eye separation, model units (regions scale with it)
+
+    @property
+    def n(self) -> int:
+        return len(self.V)
+
+
 def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=None, hints=None) -> Rig:
     """Precompute the deformation of a head from its mesh and feature points.
 
@@ -252,27 +271,45 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
         regions, anchors, eye centres); without it everything is derived from the points.
     """
     V = np.asarray(vertices, np.float64)
-    n = len(V)
-    parts = parts or {}
-    hints = hints or {}
-    es0 = fapu.ES * spec.fapu("ES").divisor
     graph = edge_graph(V, faces)
     _, labels = connected_components(graph, directed=False)
     pos = {k: np.asarray(v, np.float64) for k, v in fp_position.items()}
     for k, i in fp_vertex.items():
         pos.setdefault(k, V[i])
+    inp = _RigInput(V, graph, labels, fp_vertex, pos, fapu, parts or {}, hints or {},
+                    fapu.ES * spec.fapu("ES").divisor)
 
-    # ---- rigid parts: eyeballs
+    eye_idx, eye_centre = _eyeballs(inp)
+    rigid = _rigid_vertices(inp, eye_idx)
+    controls, N = _control_weights(inp, rigid)
+    unsupported = []
+    jaw_idx, jaw_w, jaw_pivot, jaw_rate = _jaw(inp, rigid, eye_idx, unsupported)
+    tongue_idx, tongue_w, tongue_axis = _tongue(inp, unsupported)
+    centre, head_idx, head_w = _head_and_neck(inp)
+    basis = _translation_basis(inp, N, controls, eye_idx, eye_centre, jaw_idx, jaw_w, unsupported)
+    up, lo, spread_up, spread_lo = _contact(inp)
+    return Rig(basis=basis, weights=N, control_names=tuple(controls) + ("anchor",),
+               jaw_idx=jaw_idx, jaw_w=jaw_w, jaw_pivot=jaw_pivot, jaw_rate=float(jaw_rate),
+               head_idx=head_idx, head_w=head_w, head_centre=np.asarray(centre, np.float64),
+               eye_idx=eye_idx, eye_centre=eye_centre, tongue_idx=tongue_idx, tongue_w=tongue_w,
+               tongue_axis=tongue_axis, contact_up=up, contact_lo=lo,
+               contact_spread_up=spread_up, contact_spread_lo=spread_lo,
+               unsupported=tuple(dict.fromkeys(unsupported)))
+
+
+def _eyeballs(inp: _RigInput) -> tuple:
+    """The eyeballs (rigid parts): vertex ids and centre per eye ("l"/"r") that the head has."""
+    V, labels, fp_vertex, hints = inp.V, inp.labels, inp.fp_vertex, inp.hints
     eye_idx, eye_centre = {}, {}
     for tag, (upper, _lower, pupil) in _EYES.items():
-        if f"{tag}_eyeball" in parts:
-            idx = np.asarray(parts[f"{tag}_eyeball"], np.int64)
+        if f"{tag}_eyeball" in inp.parts:
+            idx = np.asarray(inp.parts[f"{tag}_eyeball"], np.int64)
         elif pupil in fp_vertex:
             # a separate connected piece holding the pupil and no other face point is an eyeball
             idx = _component_of(labels, fp_vertex[pupil])
             own = labels[fp_vertex[pupil]]
             others = [k for k, i in fp_vertex.items() if k not in ("3.5", "3.6") and labels[i] == own]
-            if others or len(idx) > 0.25 * n:
+            if others or len(idx) > 0.25 * inp.n:
                 continue
         else:
             continue
@@ -280,18 +317,27 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
         eye_centre[tag] = (hints.get("eye_centres", {}).get(tag) if "eye_centres" in hints
                            else 0.5 * (V[idx].min(axis=0) + V[idx].max(axis=0)))
         eye_centre[tag] = np.asarray(eye_centre[tag], np.float64)
-    rigid = np.zeros(n, bool)
+    return eye_idx, eye_centre
+
+
+def _rigid_vertices(inp: _RigInput, eye_idx) -> np.ndarray:
+    """bool (V,): vertices of the eyeballs and teeth, which never take control weights."""
+    rigid = np.zeros(inp.n, bool)
     for idx in eye_idx.values():
         rigid[idx] = True
     for name in ("upper_teeth", "lower_teeth"):
-        if name in parts:
-            rigid[np.asarray(parts[name])] = True
+        if name in inp.parts:
+            rigid[np.asarray(inp.parts[name])] = True
+    return rigid
 
-    # ---- controls and eq. 3 weights
+
+def _control_weights(inp: _RigInput, rigid) -> tuple:
+    """Eq. 3's controls and weights: (control names, csr (V, C + 1) with the anchor column last)."""
+    graph, fp_vertex, n, es0 = inp.graph, inp.fp_vertex, inp.n, inp.es0
     controls = [k for k in sorted(fp_vertex, key=spec.feature_point_key)
                 if k not in _FREE_POINTS and k not in _FOLLOWERS and k not in _RIGID_POINTS
                 and not rigid[fp_vertex[k]]]
-    anchors = np.asarray(hints.get("anchors", []), np.int64)
+    anchors = np.asarray(inp.hints.get("anchors", []), np.int64)
     # a point inside the anchored region is pinned already: not a control of its own
     seen, uniq = set(int(i) for i in anchors), []
     for k in controls:
@@ -299,11 +345,12 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
             seen.add(fp_vertex[k])
             uniq.append(k)
     controls = uniq
-    cv = np.array([fp_vertex[k] for k in controls], np.int64)
+    control_vertices = np.array([fp_vertex[k] for k in controls], np.int64)
     radii = np.array([_RADIUS_ES0.get(spec.feature_point_key(k)[0], 0.4) * es0 for k in controls])
     rows, cols, vals = [], [], []
+    # psi: the unnormalised inverse-square weight of each control over the vertices it reaches
     psis = []
-    for j, (v0, r) in enumerate(zip(cv, radii)):
+    for j, (v0, r) in enumerate(zip(control_vertices, radii)):
         d = dijkstra(graph, indices=int(v0), limit=r)
         hit = np.where(np.isfinite(d))[0]
         dd = d[hit]
@@ -341,9 +388,13 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
     rest = 1.0 - np.asarray(N.sum(axis=1)).ravel()
     N = (N + sp.csr_matrix((rest, (np.arange(n), np.full(n, len(controls)))), shape=N.shape)).tocsr()
     N.eliminate_zeros()
-    col_of = {k: j for j, k in enumerate(controls)}
+    return controls, N
 
-    # ---- jaw
+
+def _jaw(inp: _RigInput, rigid, eye_idx, unsupported) -> tuple:
+    """The jaw: (vertex ids int64 (J,), weights float64 (J,), pivot (3,), radians per FAPU of
+    open_jaw). Without a chin point the jaw FAPs are added to ``unsupported``."""
+    fp_vertex, pos, parts, hints, es0 = inp.fp_vertex, inp.pos, inp.parts, inp.hints, inp.es0
     if "jaw_one" in hints:
         ones = np.concatenate([hints["jaw_one"], hints.get("jaw_region_one", []),
                                [fp_vertex[k] for k in _JAW_ONE_POINTS if k in fp_vertex]]).astype(np.int64)
@@ -353,41 +404,40 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
         ones = np.array([fp_vertex[k] for k in _JAW_ONE_POINTS if k in fp_vertex], np.int64)
         zeros = np.array([fp_vertex[k] for k in _JAW_ZERO_POINTS if k in fp_vertex], np.int64)
         halves = np.array([fp_vertex[k] for k in _JAW_HALF_POINTS if k in fp_vertex], np.int64)
-    unsupported = []
-    if "2.1" in fp_vertex and len(ones):
-        wj = _jaw_field(graph, ones, zeros, halves, background=1.0 / (0.6 * es0) ** 2)
-        wj[rigid & (wj < 1.0)] = 0.0
-        if "lower_teeth" in parts:
-            wj[np.asarray(parts["lower_teeth"])] = 1.0
-        for idx in eye_idx.values():
-            wj[idx] = 0.0
-        jaw_idx = np.where(wj > 1e-4)[0]
-        jaw_w = wj[jaw_idx]
-        corners = [pos[k] for k in ("2.4", "2.5") if k in pos]
-        y_pivot = (np.mean([c[1] for c in corners]) if corners else pos["2.1"][1] + 0.7 * es0) + 0.1 * es0
-        backs = [pos[k] for k in ("2.13", "2.14") if k in pos]
-        z_pivot = (np.mean([b[2] for b in backs]) + 0.05 * es0) if backs else pos["2.1"][2] - 1.3 * es0
-        jaw_pivot = np.array([0.0, y_pivot, z_pivot])
-        lever = pos["2.1"][2] - z_pivot
-        if lever <= 0:
-            raise FaceModelError("feature point 2.1 (chin) lies behind the jaw pivot: check the axes "
-                                 "(z must point forward, out of the face)")
-        jaw_rate = fapu.MNS / lever
-    else:
-        jaw_idx, jaw_w, jaw_pivot, jaw_rate = np.zeros(0, np.int64), np.zeros(0), np.zeros(3), 0.0
+    if not ("2.1" in fp_vertex and len(ones)):
         unsupported += ["open_jaw", "thrust_jaw", "shift_jaw"]
-    wjaw_full = np.zeros(n)
-    wjaw_full[jaw_idx] = jaw_w
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(3), 0.0
+    wj = _jaw_field(inp.graph, ones, zeros, halves, background=1.0 / (0.6 * es0) ** 2)
+    wj[rigid & (wj < 1.0)] = 0.0
+    if "lower_teeth" in parts:
+        wj[np.asarray(parts["lower_teeth"])] = 1.0
+    for idx in eye_idx.values():
+        wj[idx] = 0.0
+    jaw_idx = np.where(wj > 1e-4)[0]
+    jaw_w = wj[jaw_idx]
+    corners = [pos[k] for k in ("2.4", "2.5") if k in pos]
+    y_pivot = (np.mean([c[1] for c in corners]) if corners else pos["2.1"][1] + 0.7 * es0) + 0.1 * es0
+    backs = [pos[k] for k in ("2.13", "2.14") if k in pos]
+    z_pivot = (np.mean([b[2] for b in backs]) + 0.05 * es0) if backs else pos["2.1"][2] - 1.3 * es0
+    jaw_pivot = np.array([0.0, y_pivot, z_pivot])
+    lever = pos["2.1"][2] - z_pivot
+    if lever <= 0:
+        raise FaceModelError("feature point 2.1 (chin) lies behind the jaw pivot: check the axes "
+                             "(z must point forward, out of the face)")
+    return jaw_idx, jaw_w, jaw_pivot, inp.fapu.MNS / lever
 
-    # ---- tongue
+
+def _tongue(inp: _RigInput, unsupported) -> tuple:
+    """The tongue's roll (FAP 47): (vertex ids, signed weights, a point on the roll axis)."""
+    V, fp_vertex, pos, labels = inp.V, inp.fp_vertex, inp.pos, inp.labels
     tongue_idx, tongue_w, tongue_axis = np.zeros(0, np.int64), np.zeros(0), np.zeros(3)
-    if "tongue" in parts:
-        tongue_idx = np.asarray(parts["tongue"], np.int64)
+    if "tongue" in inp.parts:
+        tongue_idx = np.asarray(inp.parts["tongue"], np.int64)
     elif "6.1" in fp_vertex:
         # likewise a separate piece holding only tongue points is the tongue
         comp = _component_of(labels, fp_vertex["6.1"])
         others = [k for k, i in fp_vertex.items() if not k.startswith("6.") and labels[i] == labels[fp_vertex["6.1"]]]
-        if not others and len(comp) <= 0.25 * n:
+        if not others and len(comp) <= 0.25 * inp.n:
             tongue_idx = comp
     if len(tongue_idx) and "6.3" in pos and "6.4" in pos:
         mid = 0.5 * (pos["6.3"] + pos["6.4"])
@@ -397,31 +447,42 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
         tongue_axis = np.array([mid[0], mid[1], 0.0])
     else:
         unsupported.append("tongue_roll")
+    return tongue_idx, tongue_w, tongue_axis
 
-    # ---- head rotation
-    centre = pos.get("7.1")
+
+def _head_and_neck(inp: _RigInput) -> tuple:
+    """Head rotation about 7.1: (centre (3,), vertex ids, weights: 1 on the head, fading down
+    the neck below the builder's neck plane)."""
+    V = inp.V
+    centre = inp.pos.get("7.1")
     if centre is None:
         raise FaceModelError("feature point 7.1 (centre of head rotation) is needed to turn the head")
-    if "neck_plane" in hints:
-        y0, z0, slope = hints["neck_plane"]
+    if "neck_plane" in inp.hints:
+        y0, z0, slope = inp.hints["neck_plane"]
         above = V[:, 1] - (y0 + slope * (V[:, 2] - z0))
         wh = _smooth01((above + 45.0) / 45.0)
     else:
-        wh = np.ones(n)
+        wh = np.ones(inp.n)
     head_idx = np.where(wh > 1e-4)[0]
-    head_w = wh[head_idx]
+    return centre, head_idx, wh[head_idx]
 
-    # ---- translational basis (eq. 2 through eq. 3)
-    brow, bcol, bval = [], [], []
+
+def _translation_basis(inp: _RigInput, N, controls, eye_idx, eye_centre, jaw_idx, jaw_w,
+                       unsupported) -> sp.csr_matrix:
+    """Eq. 2 through eq. 3: the displacement field of each translational FAP, csr (3V, 68),
+    model units per FAPU. FAPs this head cannot show are added to ``unsupported``."""
+    V, fp_vertex, fapu, hints, n = inp.V, inp.fp_vertex, inp.fapu, inp.hints, inp.n
+    col_of = {k: j for j, k in enumerate(controls)}
+    basis_rows, basis_cols, basis_vals = [], [], []
 
     def add_field(fap, idx, disp):
         idx = np.asarray(idx, np.int64)
         disp = np.asarray(disp, np.float64).reshape(len(idx), 3)
         for a in range(3):
             nz = disp[:, a] != 0
-            brow.append(3 * idx[nz] + a)
-            bcol.append(np.full(nz.sum(), fap.index))
-            bval.append(disp[nz, a])
+            basis_rows.append(3 * idx[nz] + a)
+            basis_cols.append(np.full(nz.sum(), fap.index))
+            basis_vals.append(disp[nz, a])
 
     for f in spec.low_level_faps():
         if f.is_rotation or f.name == "open_jaw":
@@ -467,9 +528,8 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
                                             upper=f.direction == "down", fp_vertex=fp_vertex[fp], unit=unit)
             add_field(f, idx, disp)
             continue
-        if f.name in _EYELID_FAPS and _EYELID_FAPS[f.name] in eye_centre:
-            disp = _eyelid_field(V[idx], w, V[fp_vertex[fp]], eye_centre[_EYELID_FAPS[f.name]],
-                                 pos, _EYES[_EYELID_FAPS[f.name]], unit)
+        if tag in eye_centre:
+            disp = _eyelid_field(V[idx], w, V[fp_vertex[fp]], eye_centre[tag], inp.pos, _EYES[tag], unit)
             k = np.where(idx == fp_vertex[fp])[0]
             disp[k] = unit * np.asarray(direction)
         else:
@@ -478,11 +538,14 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
     for tag, names in _EYEBALL_FAPS.items():
         if tag not in eye_idx:
             unsupported += list(names[:2])
-    basis = sp.csr_matrix((np.concatenate(bval), (np.concatenate(brow), np.concatenate(bcol))),
-                          shape=(3 * n, spec.NUM_FAPS))
+    return sp.csr_matrix((np.concatenate(basis_vals), (np.concatenate(basis_rows), np.concatenate(basis_cols))),
+                         shape=(3 * n, spec.NUM_FAPS))
 
-    # ---- contact pairs
-    contact = hints.get("contact", [])
+
+def _contact(inp: _RigInput) -> tuple:
+    """The slit pairs that touch in the neutral face (the builder's ``contact`` hint): upper and
+    lower vertex ids int64 (P,) and how a correction at each pair spreads, csr (V, P) each."""
+    contact = inp.hints.get("contact", [])
     up = np.array([c[0][0][0] for c in contact], np.int64)
     lo = np.array([c[1][0][0] for c in contact], np.int64)
 
@@ -493,15 +556,9 @@ def build_rig(vertices, faces, fp_vertex: dict, fp_position: dict, fapu, parts=N
                 r.append(vid)
                 c.append(p)
                 v.append(wt)
-        return sp.csr_matrix((v, (r, c)), shape=(n, len(contact)))
+        return sp.csr_matrix((v, (r, c)), shape=(inp.n, len(contact)))
 
-    return Rig(basis=basis, weights=N, control_names=tuple(controls) + ("anchor",),
-               jaw_idx=jaw_idx, jaw_w=jaw_w, jaw_pivot=jaw_pivot, jaw_rate=float(jaw_rate),
-               head_idx=head_idx, head_w=head_w, head_centre=np.asarray(centre, np.float64),
-               eye_idx=eye_idx, eye_centre=eye_centre, tongue_idx=tongue_idx, tongue_w=tongue_w,
-               tongue_axis=tongue_axis, contact_up=up, contact_lo=lo,
-               contact_spread_up=spread(0), contact_spread_lo=spread(1),
-               unsupported=tuple(dict.fromkeys(unsupported)))
+    return up, lo, spread(0), spread(1)
 
 
 def _smooth01(t):
