@@ -350,34 +350,34 @@ def _control_weights(inp: _RigInput, rigid) -> tuple:
     rows, cols, vals = [], [], []
     # psi: the unnormalised inverse-square weight of each control over the vertices it reaches
     psis = []
-    for j, (v0, r) in enumerate(zip(control_vertices, radii)):
-        d = dijkstra(graph, indices=int(v0), limit=r)
-        hit = np.where(np.isfinite(d))[0]
-        dd = d[hit]
+    for j, (vertex, radius) in enumerate(zip(control_vertices, radii)):
+        dist_all = dijkstra(graph, indices=int(vertex), limit=radius)
+        reached = np.where(np.isfinite(dist_all))[0]
+        dist = dist_all[reached]
         with np.errstate(divide="ignore"):
-            psi = np.where(dd > 0, (1.0 - dd / r) ** 2 / np.maximum(dd, 1e-12) ** 2, np.inf)
-        psis.append((hit, psi))
+            psi = np.where(dist > 0, (1.0 - dist / radius) ** 2 / np.maximum(dist, 1e-12) ** 2, np.inf)
+        psis.append((reached, psi))
     d_anchor = _multi_source(graph, anchors) if len(anchors) else np.full(n, np.inf)
     background = 1.0 / (0.5 * es0) ** 2
     with np.errstate(divide="ignore"):
         psi_anchor = np.where(np.isfinite(d_anchor), 1.0 / np.maximum(d_anchor, 1e-12) ** 2, 0.0) + background
     psi_anchor[d_anchor == 0] = np.inf
     total = psi_anchor.copy()
-    for hit, psi in psis:
-        fin = np.isfinite(psi)
-        total[hit[fin]] += psi[fin]
+    for reached, psi in psis:
+        finite = np.isfinite(psi)
+        total[reached[finite]] += psi[finite]
     at_control = np.full(n, -1)
-    for j, (hit, psi) in enumerate(psis):
-        at_control[hit[~np.isfinite(psi)]] = j
-    for j, (hit, psi) in enumerate(psis):
-        tot = total[hit]
-        safe = np.isfinite(psi) & np.isfinite(tot)
+    for j, (reached, psi) in enumerate(psis):
+        at_control[reached[~np.isfinite(psi)]] = j
+    for j, (reached, psi) in enumerate(psis):
+        total_here = total[reached]
+        safe = np.isfinite(psi) & np.isfinite(total_here)
         w = np.where(np.isfinite(psi), 0.0, 1.0)
-        w[safe] = psi[safe] / tot[safe]
-        w = np.where((at_control[hit] >= 0) & (at_control[hit] != j), 0.0, w)
-        w = np.where(~np.isfinite(psi_anchor[hit]), 0.0, w)
+        w[safe] = psi[safe] / total_here[safe]
+        w = np.where((at_control[reached] >= 0) & (at_control[reached] != j), 0.0, w)
+        w = np.where(~np.isfinite(psi_anchor[reached]), 0.0, w)
         keep = w > 1e-4
-        rows.append(hit[keep])
+        rows.append(reached[keep])
         cols.append(np.full(keep.sum(), j))
         vals.append(w[keep])
     rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
@@ -407,14 +407,14 @@ def _jaw(inp: _RigInput, rigid, eye_idx, unsupported) -> tuple:
     if not ("2.1" in fp_vertex and len(ones)):
         unsupported += ["open_jaw", "thrust_jaw", "shift_jaw"]
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(3), 0.0
-    wj = _jaw_field(inp.graph, ones, zeros, halves, background=1.0 / (0.6 * es0) ** 2)
-    wj[rigid & (wj < 1.0)] = 0.0
+    jaw_weight = _jaw_field(inp.graph, ones, zeros, halves, background=1.0 / (0.6 * es0) ** 2)
+    jaw_weight[rigid & (jaw_weight < 1.0)] = 0.0
     if "lower_teeth" in parts:
-        wj[np.asarray(parts["lower_teeth"])] = 1.0
+        jaw_weight[np.asarray(parts["lower_teeth"])] = 1.0
     for idx in eye_idx.values():
-        wj[idx] = 0.0
-    jaw_idx = np.where(wj > 1e-4)[0]
-    jaw_w = wj[jaw_idx]
+        jaw_weight[idx] = 0.0
+    jaw_idx = np.where(jaw_weight > 1e-4)[0]
+    jaw_w = jaw_weight[jaw_idx]
     corners = [pos[k] for k in ("2.4", "2.5") if k in pos]
     y_pivot = (np.mean([c[1] for c in corners]) if corners else pos["2.1"][1] + 0.7 * es0) + 0.1 * es0
     backs = [pos[k] for k in ("2.13", "2.14") if k in pos]
@@ -435,10 +435,10 @@ def _tongue(inp: _RigInput, unsupported) -> tuple:
         tongue_idx = np.asarray(inp.parts["tongue"], np.int64)
     elif "6.1" in fp_vertex:
         # likewise a separate piece holding only tongue points is the tongue
-        comp = _component_of(labels, fp_vertex["6.1"])
+        component = _component_of(labels, fp_vertex["6.1"])
         others = [k for k, i in fp_vertex.items() if not k.startswith("6.") and labels[i] == labels[fp_vertex["6.1"]]]
-        if not others and len(comp) <= 0.25 * inp.n:
-            tongue_idx = comp
+        if not others and len(component) <= 0.25 * inp.n:
+            tongue_idx = component
     if len(tongue_idx) and "6.3" in pos and "6.4" in pos:
         mid = 0.5 * (pos["6.3"] + pos["6.4"])
         half = max(abs(pos["6.3"][0] - mid[0]), 1e-9)
@@ -460,11 +460,11 @@ def _head_and_neck(inp: _RigInput) -> tuple:
     if "neck_plane" in inp.hints:
         y0, z0, slope = inp.hints["neck_plane"]
         above = V[:, 1] - (y0 + slope * (V[:, 2] - z0))
-        wh = _smooth01((above + 45.0) / 45.0)
+        head_weight = _smooth01((above + 45.0) / 45.0)
     else:
-        wh = np.ones(inp.n)
-    head_idx = np.where(wh > 1e-4)[0]
-    return centre, head_idx, wh[head_idx]
+        head_weight = np.ones(inp.n)
+    head_idx = np.where(head_weight > 1e-4)[0]
+    return centre, head_idx, head_weight[head_idx]
 
 
 def _translation_basis(inp: _RigInput, N, controls, eye_idx, eye_centre, jaw_idx, jaw_w,

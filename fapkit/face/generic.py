@@ -526,38 +526,38 @@ def _mouth_cavity(m: _Mesh, skin: _Skin) -> _MouthCavity:
     rings_spec = [(1.8, 2.2, 1.0, LIPS * 0.85), (4.0, 5.0, 1.0, LIP_INNER), (7.0, 11.0, 1.03, CAVITY * 1.4),
                   (13.0, 15.0, 1.1, CAVITY), (24.0, 16.5, 1.05, CAVITY), (36.0, 13.0, 0.85, CAVITY * 0.8),
                   (45.0, 7.0, 0.5, CAVITY * 0.6)]
-    cav_v, cav_c = [], []
+    cavity_verts, cavity_colors = [], []
     for depth, half_height, width_scale, color in rings_spec:
-        e = (1.0 - np.clip(np.abs(loop_pos[:, 0]) / xcorner, 0, 1) ** 2) ** 0.35
-        ring = np.stack([loop_pos[:, 0] * width_scale, MOUTH_Y + lip_side * half_height * e,
+        taper = (1.0 - np.clip(np.abs(loop_pos[:, 0]) / xcorner, 0, 1) ** 2) ** 0.35
+        ring = np.stack([loop_pos[:, 0] * width_scale, MOUTH_Y + lip_side * half_height * taper,
                          loop_pos[:, 2] - depth], axis=1)
         # corner points of the first rings sit a little inside the corner so no face is flat
         ring[lip_side == 0, 0] *= min(1.0, width_scale) * (1 - 0.03 * depth / 10)
-        cav_v.append(ring)
-        cav_c.append(np.tile(color, (len(ring), 1)))
-    L = len(loop)
+        cavity_verts.append(ring)
+        cavity_colors.append(np.tile(color, (len(ring), 1)))
+    loop_len = len(loop)
     back_z = loop_pos[:, 2].max() - 50.0
-    cav_v.append(np.array([[0.0, MOUTH_Y, back_z]]))
-    cav_c.append(CAVITY[None] * 0.5)
-    cav_v = np.concatenate(cav_v)
-    cav_c = np.concatenate(cav_c)
-    cbase = m.n
+    cavity_verts.append(np.array([[0.0, MOUTH_Y, back_z]]))
+    cavity_colors.append(CAVITY[None] * 0.5)
+    cavity_verts = np.concatenate(cavity_verts)
+    cavity_colors = np.concatenate(cavity_colors)
+    base = m.n
     # face indices in the global numbering: ring 0 is the slit itself (skin vertices)
-    ring_ids = [np.array(loop_ids)] + [cbase + k * L + np.arange(L) for k in range(len(rings_spec))]
-    cf = []
+    ring_ids = [np.array(loop_ids)] + [base + k * loop_len + np.arange(loop_len) for k in range(len(rings_spec))]
+    cavity_faces = []
     for k in range(len(ring_ids) - 1):
-        cf += _ring_band(ring_ids[k], ring_ids[k + 1])
-    centre = cbase + len(cav_v) - 1
-    for j in range(L):
-        cf.append((ring_ids[-1][j], ring_ids[-1][(j + 1) % L], centre))
-    cf = np.array(cf)
-    allv = np.concatenate(m.v + [cav_v])
+        cavity_faces += _ring_band(ring_ids[k], ring_ids[k + 1])
+    centre = base + len(cavity_verts) - 1
+    for j in range(loop_len):
+        cavity_faces.append((ring_ids[-1][j], ring_ids[-1][(j + 1) % loop_len], centre))
+    cavity_faces = np.array(cavity_faces)
+    all_verts = np.concatenate(m.v + [cavity_verts])
     axis_pt = lambda cen: np.stack([np.zeros(len(cen)), np.full(len(cen), MOUTH_Y), cen[:, 2]], axis=1)
-    cf = _orient(allv, cf, inward_to=axis_pt)
-    m.add_attached("mouth_cavity", cav_v, cf, cav_c)
-    cav_lower = np.concatenate([ring_ids[k][lip_side < 0] for k in range(1, len(ring_ids))])
-    cav_upper = np.concatenate([ring_ids[k][lip_side > 0] for k in range(1, len(ring_ids))])
-    return _MouthCavity(loop, ring_ids, centre, cav_lower, cav_upper)
+    cavity_faces = _orient(all_verts, cavity_faces, inward_to=axis_pt)
+    m.add_attached("mouth_cavity", cavity_verts, cavity_faces, cavity_colors)
+    cavity_lower = np.concatenate([ring_ids[k][lip_side < 0] for k in range(1, len(ring_ids))])
+    cavity_upper = np.concatenate([ring_ids[k][lip_side > 0] for k in range(1, len(ring_ids))])
+    return _MouthCavity(loop, ring_ids, centre, cavity_lower, cavity_upper)
 
 
 def _eye_sockets(m: _Mesh, skin: _Skin) -> dict:
@@ -569,53 +569,55 @@ def _eye_sockets(m: _Mesh, skin: _Skin) -> dict:
     """
     X, r_eye = skin.X, skin.r_eye
     socket_rings = {}
-    for tag, sgn in (("l", 1.0), ("r", -1.0)):
+    for tag, side in (("l", 1.0), ("r", -1.0)):
         inner, lc, rc, _ = skin.eyes[tag]
-        loop_e = [("c", lc)] + [("u", c) for c in sorted(inner, key=lambda c: -X[r_eye, c])] \
+        loop = [("c", lc)] + [("u", c) for c in sorted(inner, key=lambda c: -X[r_eye, c])] \
             + [("c", rc)] + [("l", c) for c in sorted(inner, key=lambda c: X[r_eye, c])]
-        ids0 = [skin.grid_vertex(r_eye, c) if s_ != "l" else skin.lower_vertex(r_eye, c) for s_, c in loop_e]
-        allv = m.vertices()
-        centre_e = np.array([sgn * EYE_X, 0.0, EYE_Z])
-        P0 = allv[ids0]
-        ring_v = []
+        margin_ids = [skin.grid_vertex(r_eye, c) if where != "l" else skin.lower_vertex(r_eye, c) for where, c in loop]
+        all_verts = m.vertices()
+        centre = np.array([side * EYE_X, 0.0, EYE_Z])
+        margin = all_verts[margin_ids]
+        rings = []
         for scale in (0.95, 0.85, 0.55):
-            ring_v.append(centre_e + (P0 - centre_e) * scale)
-        ring_v.append(centre_e[None] - [0.0, 0.0, 4.0])
+            rings.append(centre + (margin - centre) * scale)
+        rings.append(centre[None] - [0.0, 0.0, 4.0])
         base = m.n
-        rv = np.concatenate(ring_v)
-        Ls = len(loop_e)
-        rids = [np.array(ids0)] + [base + k * Ls + np.arange(Ls) for k in range(3)]
-        sf = []
+        socket_verts = np.concatenate(rings)
+        loop_len = len(loop)
+        ring_ids = [np.array(margin_ids)] + [base + k * loop_len + np.arange(loop_len) for k in range(3)]
+        socket_faces = []
         for k in range(3):
-            sf += _ring_band(rids[k], rids[k + 1])
+            socket_faces += _ring_band(ring_ids[k], ring_ids[k + 1])
         # closed behind the eyeball: every line of sight through the lids ends on eye or socket
-        for j in range(Ls):
-            sf.append((rids[3][j], rids[3][(j + 1) % Ls], base + 3 * Ls))
-        sf = np.array(sf)
-        gaze = lambda cen, ce=centre_e: np.stack([np.full(len(cen), ce[0]), np.full(len(cen), ce[1]), cen[:, 2]], 1)
-        sf = _orient(np.concatenate([allv, rv]), sf, inward_to=gaze)
-        m.add_attached(f"{tag}_eye_socket", rv, sf,
-                       np.concatenate([np.tile(BROW * 0.8, (Ls, 1)), np.tile(SOCKET, (2 * Ls + 1, 1))]))
-        socket_rings[tag] = (loop_e, rids)
+        for j in range(loop_len):
+            socket_faces.append((ring_ids[3][j], ring_ids[3][(j + 1) % loop_len], base + 3 * loop_len))
+        socket_faces = np.array(socket_faces)
+        gaze = lambda cen, eye_centre=centre: np.stack([np.full(len(cen), eye_centre[0]),
+                                                         np.full(len(cen), eye_centre[1]), cen[:, 2]], 1)
+        socket_faces = _orient(np.concatenate([all_verts, socket_verts]), socket_faces, inward_to=gaze)
+        m.add_attached(f"{tag}_eye_socket", socket_verts, socket_faces,
+                       np.concatenate([np.tile(BROW * 0.8, (loop_len, 1)), np.tile(SOCKET, (2 * loop_len + 1, 1))]))
+        socket_rings[tag] = (loop, ring_ids)
     return socket_rings
 
 
 def _eyeballs(m: _Mesh) -> dict:
     """Spheres with the pole (the pupil's centre) at the front; pupil and iris borders are
     latitude rings. Returns "l"/"r" -> dict(centre float64 (3,), pupil vertex)."""
-    a_p = np.arcsin(IRIS_R / 3.0 / EYEBALL_R)
-    a_i = np.arcsin(IRIS_R / EYEBALL_R)
-    lat = np.array([0.85 * a_p, 1.08 * a_p, 0.6 * a_i, 0.96 * a_i, 1.06 * a_i, np.radians(45), np.radians(70),
-                    np.radians(95), np.radians(125), np.radians(155)])
-    sv, sfc, ring = _uv_sphere(lat, 22)
+    pupil_angle = np.arcsin(IRIS_R / 3.0 / EYEBALL_R)
+    iris_angle = np.arcsin(IRIS_R / EYEBALL_R)
+    latitudes = np.array([0.85 * pupil_angle, 1.08 * pupil_angle, 0.6 * iris_angle, 0.96 * iris_angle,
+                          1.06 * iris_angle, np.radians(45), np.radians(70),
+                          np.radians(95), np.radians(125), np.radians(155)])
+    sphere_v, sphere_f, ring = _uv_sphere(latitudes, 22)
     ring_col = {0: PUPIL, 1: PUPIL, 2: IRIS * 0.8, 3: IRIS, 4: IRIS * 0.85}
     eye_info = {}
-    for tag, sgn in (("l", 1.0), ("r", -1.0)):
-        centre_e = np.array([sgn * EYE_X, 0.0, EYE_Z])
-        ev = centre_e + EYEBALL_R * sv
-        ec = np.array([ring_col.get(int(k), SCLERA) for k in ring])
-        base = m.add(f"{tag}_eyeball", ev, _orient_closed(ev, sfc), ec)
-        eye_info[tag] = dict(centre=centre_e, pupil=base)
+    for tag, side in (("l", 1.0), ("r", -1.0)):
+        centre = np.array([side * EYE_X, 0.0, EYE_Z])
+        verts = centre + EYEBALL_R * sphere_v
+        colors = np.array([ring_col.get(int(k), SCLERA) for k in ring])
+        base = m.add(f"{tag}_eyeball", verts, _orient_closed(verts, sphere_f), colors)
+        eye_info[tag] = dict(centre=centre, pupil=base)
     return eye_info
 
 
@@ -631,13 +633,13 @@ class _Teeth:
 def _teeth(m: _Mesh, skin: _Skin) -> _Teeth:
     """Upper and lower teeth: arches of rectangular cross-section behind the lips."""
     z_lip = skin.grid[skin.r_mouth, 0, 2]
-    t_b = MOUTH_Y - 0.6
-    z0 = z_lip - 8.0
+    boundary_y = MOUTH_Y - 0.6
+    front_z = z_lip - 8.0
 
     def arch(y_top, y_bot, name, color):
         ts = np.linspace(-1.25, 1.25, 27)
-        ax_ = 22.0 * np.sin(ts)
-        az_ = z0 - 15.0 * (1 - np.cos(ts))
+        arch_x = 22.0 * np.sin(ts)
+        arch_z = front_z - 15.0 * (1 - np.cos(ts))
         # outward normal of the arch in x-z
         tx, tz = 22.0 * np.cos(ts), 15.0 * np.sin(ts)
         nx, nz = -tz, tx
@@ -646,85 +648,85 @@ def _teeth(m: _Mesh, skin: _Skin) -> _Teeth:
         nx, nz = np.where(nz < 0, -nx, nx), np.where(nz < 0, -nz, nz)
         thick = 3.0
         corners = [(0.0, y_top), (0.0, y_bot), (-thick, y_bot), (-thick, y_top)]
-        vv = []
+        verts = []
         for off, yy in corners:
-            vv.append(np.stack([ax_ + off * nx, np.full_like(ax_, yy), az_ + off * nz], axis=1))
-        vv = np.stack(vv, axis=1).reshape(-1, 3)   # station-major: 4 per station
-        ff = []
+            verts.append(np.stack([arch_x + off * nx, np.full_like(arch_x, yy), arch_z + off * nz], axis=1))
+        verts = np.stack(verts, axis=1).reshape(-1, 3)   # station-major: 4 per station
+        faces = []
         n = len(ts)
         for i in range(n - 1):
             for k in range(4):
                 a0, a1 = 4 * i + k, 4 * i + (k + 1) % 4
                 b0, b1 = a0 + 4, a1 + 4
-                ff.append((a0, b0, b1))
-                ff.append((a0, b1, a1))
+                faces.append((a0, b0, b1))
+                faces.append((a0, b1, a1))
         for cap_i, flip in ((0, True), (n - 1, False)):
             q = [4 * cap_i + k for k in range(4)]
             t1, t2 = (q[0], q[1], q[2]), (q[0], q[2], q[3])
-            ff += [t1[::-1], t2[::-1]] if flip else [t1, t2]
-        ff = np.array(ff)
-        ff = _orient_closed(vv, ff)
+            faces += [t1[::-1], t2[::-1]] if flip else [t1, t2]
+        faces = np.array(faces)
+        faces = _orient_closed(verts, faces)
         shade = 1.0 - 0.25 * np.clip(np.abs(np.repeat(ts, 4)) / 1.25, 0, 1)
-        cc = np.clip(color[None] * shade[:, None], 0, 1)
-        base = m.add(name, vv, ff, cc)
+        colors = np.clip(color[None] * shade[:, None], 0, 1)
+        base = m.add(name, verts, faces, colors)
         mid_station = n // 2
         return base, mid_station
 
-    ut_base, mid_st = arch(t_b + 10.0, t_b, "upper_teeth", TEETH)
-    lt_base, _ = arch(t_b - 0.3, t_b - 9.5, "lower_teeth", TEETH * 0.97)
-    return _Teeth(ut_base, lt_base, mid_st, t_b, z0)
+    upper_base, mid_station = arch(boundary_y + 10.0, boundary_y, "upper_teeth", TEETH)
+    lower_base, _ = arch(boundary_y - 0.3, boundary_y - 9.5, "lower_teeth", TEETH * 0.97)
+    return _Teeth(upper_base, lower_base, mid_station, boundary_y, front_z)
 
 
 def _tongue(m: _Mesh, teeth: _Teeth) -> tuple:
     """A flattened ellipsoid, tip raised to the boundary between the teeth.
     Returns (first vertex, centre float64 (3,) mm in the design frame)."""
-    t_b, z0 = teeth.boundary_y, teeth.front_z
-    tv, tf, _ = _uv_sphere(np.radians(np.linspace(14, 166, 11)), 18)
+    boundary_y, front_z = teeth.boundary_y, teeth.front_z
+    sphere_v, faces, _ = _uv_sphere(np.radians(np.linspace(14, 166, 11)), 18)
     semi = np.array([16.5, 6.0, 20.0])
-    tip_z = z0 - 3.6
-    tcen = np.array([0.0, t_b - 8.5, tip_z - semi[2]])
-    tpos = tcen + tv * semi
-    raise_ = 7.0 * _smoothstep(-0.2, 1.0, tv[:, 2])
-    tpos[:, 1] += raise_
-    tf = _orient(tpos, tf, outward_of=lambda cen: np.stack(
-        [np.zeros(len(cen)), t_b - 8.5 + 7.0 * _smoothstep(-0.2, 1.0, (cen[:, 2] - tcen[2]) / semi[2]),
-         np.clip(cen[:, 2], tcen[2] - 15, tcen[2] + 15)], axis=1))
-    tf = _orient_closed(tpos, tf)
-    shade = 0.85 + 0.15 * (tv[:, 1] > 0)
-    tg_base = m.add("tongue", tpos, tf, TONGUE[None] * shade[:, None])
-    return tg_base, tcen
+    tip_z = front_z - 3.6
+    centre = np.array([0.0, boundary_y - 8.5, tip_z - semi[2]])
+    verts = centre + sphere_v * semi
+    tip_raise = 7.0 * _smoothstep(-0.2, 1.0, sphere_v[:, 2])
+    verts[:, 1] += tip_raise
+    faces = _orient(verts, faces, outward_of=lambda cen: np.stack(
+        [np.zeros(len(cen)), boundary_y - 8.5 + 7.0 * _smoothstep(-0.2, 1.0, (cen[:, 2] - centre[2]) / semi[2]),
+         np.clip(cen[:, 2], centre[2] - 15, centre[2] + 15)], axis=1))
+    faces = _orient_closed(verts, faces)
+    shade = 0.85 + 0.15 * (sphere_v[:, 1] > 0)
+    base = m.add("tongue", verts, faces, TONGUE[None] * shade[:, None])
+    return base, centre
 
 
 def _ears(m: _Mesh) -> dict:
     """Flattened, dished ellipsoids standing out at the back edge of the head's sides.
-    Returns "l"/"r" -> dict(base, pos (n, 3), nloc (n,): thickness coordinate, < 0 inside)."""
-    ev_, ef_, _ = _uv_sphere(np.radians(np.linspace(15, 165, 9)), 18)
+    Returns "l"/"r" -> dict(base, nloc (n,): thickness coordinate, < 0 on the inner side)."""
+    sphere_v, sphere_f, _ = _uv_sphere(np.radians(np.linspace(15, 165, 9)), 18)
     ear_info = {}
-    for tag, sgn in (("l", 1.0), ("r", -1.0)):
+    for tag, side in (("l", 1.0), ("r", -1.0)):
         y_e, z_e = -22.0, -17.0
-        Wy, _, By, zcy, py = _section(np.array([y_e]))
-        dz = abs(z_e - zcy[0]) / By[0]
-        x_skin = Wy[0] * (1 - dz ** py[0]) ** (1 / py[0])
+        width, _, back, centre_z, power = _section(np.array([y_e]))
+        dz = abs(z_e - centre_z[0]) / back[0]
+        x_skin = width[0] * (1 - dz ** power[0]) ** (1 / power[0])
         beta = np.radians(22.0)
         # local axes: n = thickness (outward), v = up, u = width (towards the front)
-        loc = ev_ * np.array([4.5, 17.0, 30.0])       # sphere z = pole axis -> ear height
+        loc = sphere_v * np.array([4.5, 17.0, 30.0])       # sphere z = pole axis -> ear height
         nloc, uloc, vloc = loc[:, 0], loc[:, 1], loc[:, 2]
         # an ear is wider at the top than at the lobe, and leans back a little
         uloc = uloc * (1.0 + 0.18 * vloc / 30.0) - 0.2 * vloc
         dish = 3.2 * np.exp(-((uloc + 2.0) / 8.0) ** 2 - ((vloc + 3.0) / 14.0) ** 2) * (nloc > 0)
         nloc = nloc - dish
         nloc = nloc + 1.5 * np.exp(-((np.hypot(uloc / 17.0, vloc / 30.0) - 0.92) / 0.1) ** 2)  # rim
-        uhat = np.array([-sgn * np.sin(beta), 0.0, np.cos(beta)])
-        nhat = np.array([sgn * np.cos(beta), 0.0, np.sin(beta)])
+        uhat = np.array([-side * np.sin(beta), 0.0, np.cos(beta)])
+        nhat = np.array([side * np.cos(beta), 0.0, np.sin(beta)])
         vhat = np.array([0.0, 1.0, 0.0])
-        C = np.array([sgn * (x_skin - 1.5 + 17.0 * np.sin(beta)), y_e, z_e])
-        pos = C + nloc[:, None] * nhat + uloc[:, None] * uhat + vloc[:, None] * vhat
-        ef = ef_.copy()
-        if sgn < 0:
-            ef = ef[:, ::-1]
-        ef = _orient_closed(pos, ef)
-        base = m.add(f"{tag}_ear", pos, ef, np.tile(EAR, (len(pos), 1)))
-        ear_info[tag] = dict(base=base, pos=pos, nloc=nloc)
+        centre = np.array([side * (x_skin - 1.5 + 17.0 * np.sin(beta)), y_e, z_e])
+        pos = centre + nloc[:, None] * nhat + uloc[:, None] * uhat + vloc[:, None] * vhat
+        faces = sphere_f.copy()
+        if side < 0:
+            faces = faces[:, ::-1]
+        faces = _orient_closed(pos, faces)
+        base = m.add(f"{tag}_ear", pos, faces, np.tile(EAR, (len(pos), 1)))
+        ear_info[tag] = dict(base=base, nloc=nloc)
     return ear_info
 
 
@@ -760,16 +762,17 @@ def _mouth_and_chin_points(fp, V, skin: _Skin, skin_ids) -> tuple:
     fp["2.3"] = lv(r_mouth, c0)
     fp["2.4"] = gv(r_mouth, skin.mouth_lc)
     fp["2.5"] = gv(r_mouth, skin.mouth_rc)
-    xm_l, xm_r = X[r_mouth, skin.mouth_lc] / 2.0, X[r_mouth, skin.mouth_rc] / 2.0
-    c26 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_l))
-    c27 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - xm_r))
-    fp["2.6"], fp["2.7"] = gv(r_mouth, c26), gv(r_mouth, c27)
-    fp["2.8"], fp["2.9"] = lv(r_mouth, c26), lv(r_mouth, c27)
+    x_mid_l, x_mid_r = X[r_mouth, skin.mouth_lc] / 2.0, X[r_mouth, skin.mouth_rc] / 2.0
+    col_2_6 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - x_mid_l))
+    col_2_7 = min(mouth_in, key=lambda c: abs(X[r_mouth, c] - x_mid_r))
+    fp["2.6"], fp["2.7"] = gv(r_mouth, col_2_6), gv(r_mouth, col_2_7)
+    fp["2.8"], fp["2.9"] = lv(r_mouth, col_2_6), lv(r_mouth, col_2_7)
     fp["2.10"] = _nearest_on_grid(V, grid_front, 0.0, -101.0)
-    fp["2.11"], fp["2.12"] = _nearest_on_grid(V, grid_front, 15.0, -113.0), _nearest_on_grid(V, grid_front, -15.0, -113.0)
+    fp["2.11"] = _nearest_on_grid(V, grid_front, 15.0, -113.0)
+    fp["2.12"] = _nearest_on_grid(V, grid_front, -15.0, -113.0)
     fp["2.13"] = _nearest(V, (52.0, -94.0, -12.0), skin_ids)
     fp["2.14"] = _nearest(V, (-52.0, -94.0, -12.0), skin_ids)
-    return c26, c27
+    return col_2_6, col_2_7
 
 
 def _eye_points(fp, V, skin: _Skin, eye_info) -> None:
@@ -805,7 +808,7 @@ def _brow_cheek_nose_points(fp, V, skin: _Skin) -> None:
     fp["9.3"] = int(colv[np.argmax(V[colv, 2])])
 
 
-def _outer_lip_points(fp, V, skin: _Skin, c26, c27) -> None:
+def _outer_lip_points(fp, V, skin: _Skin, col_2_6, col_2_7) -> None:
     """Group 8: the outer lip contour on the vermilion border curves (as coloured by
     ``_skin_colors``), corners one column outside the slit."""
     X, r_mouth, c_front = skin.X, skin.r_mouth, skin.front_cols
@@ -814,28 +817,28 @@ def _outer_lip_points(fp, V, skin: _Skin, c26, c27) -> None:
         ids = np.array([skin.grid_vertex(r, c) for r in range(skin.n_rows)])
         return int(ids[np.argmin(np.abs(V[ids, 1] - y_target))])
 
-    def top_b(x):
+    def upper_border_y(x):
         t = min(abs(x) / (MOUTH_HALF + 2.5), 1)
         bow = 1.2 * np.exp(-((abs(x) - 6) / 3) ** 2) - 0.8 * np.exp(-(x / 2.5) ** 2)   # Cupid's bow
         return MOUTH_Y + (6.0 + bow) * (1 - t * t) ** 0.6
 
-    def bot_b(x):
+    def lower_border_y(x):
         t = min(abs(x) / (MOUTH_HALF + 2.5), 1)
         return MOUTH_Y - 9.0 * (1 - t * t) ** 0.55
 
-    fp["8.1"] = border_vertex(0, top_b(0.0))
-    fp["8.2"] = border_vertex(0, bot_b(0.0))
-    c_ol = min((c for c in c_front if X[r_mouth, c] > X[r_mouth, skin.mouth_lc]), key=lambda c: X[r_mouth, c])
-    c_or = max((c for c in c_front if X[r_mouth, c] < X[r_mouth, skin.mouth_rc]), key=lambda c: X[r_mouth, c])
-    fp["8.3"], fp["8.4"] = skin.grid_vertex(r_mouth, c_ol), skin.grid_vertex(r_mouth, c_or)
-    for name, c in (("8.5", c26), ("8.6", c27)):
-        fp[name] = border_vertex(c, top_b(X[r_mouth, c]))
-    for name, c in (("8.7", c26), ("8.8", c27)):
-        fp[name] = border_vertex(c, bot_b(X[r_mouth, c]))
-    c89 = min(c_front, key=lambda c: abs(X[r_mouth, c] + 6.0))
-    c810 = min(c_front, key=lambda c: abs(X[r_mouth, c] - 6.0))
-    fp["8.9"] = border_vertex(c89, top_b(-6.0))
-    fp["8.10"] = border_vertex(c810, top_b(6.0))
+    fp["8.1"] = border_vertex(0, upper_border_y(0.0))
+    fp["8.2"] = border_vertex(0, lower_border_y(0.0))
+    col_8_3 = min((c for c in c_front if X[r_mouth, c] > X[r_mouth, skin.mouth_lc]), key=lambda c: X[r_mouth, c])
+    col_8_4 = max((c for c in c_front if X[r_mouth, c] < X[r_mouth, skin.mouth_rc]), key=lambda c: X[r_mouth, c])
+    fp["8.3"], fp["8.4"] = skin.grid_vertex(r_mouth, col_8_3), skin.grid_vertex(r_mouth, col_8_4)
+    for name, c in (("8.5", col_2_6), ("8.6", col_2_7)):
+        fp[name] = border_vertex(c, upper_border_y(X[r_mouth, c]))
+    for name, c in (("8.7", col_2_6), ("8.8", col_2_7)):
+        fp[name] = border_vertex(c, lower_border_y(X[r_mouth, c]))
+    col_8_9 = min(c_front, key=lambda c: abs(X[r_mouth, c] + 6.0))
+    col_8_10 = min(c_front, key=lambda c: abs(X[r_mouth, c] - 6.0))
+    fp["8.9"] = border_vertex(col_8_9, upper_border_y(-6.0))
+    fp["8.10"] = border_vertex(col_8_10, upper_border_y(6.0))
 
 
 def _teeth_tongue_points(fp, V, teeth: _Teeth, tongue_ids, tongue_base, tongue_centre) -> None:
@@ -861,10 +864,9 @@ def _ear_and_hair_points(fp, V, skin: _Skin, parts, ear_info) -> None:
         fp[top] = int(ids[np.argmax(V[ids, 1])])
         fp[lobe] = int(ids[np.argmin(V[ids, 1])])
         fp[back] = int(ids[np.argmin(V[ids, 2])])
-        ei = ear_info[tag]
-        inner_side = ids[ei["nloc"] < 0]
-        fp[low_c] = _nearest(V, ei["pos"][0] * 0 + np.array([V[fp[lobe], 0], V[fp[lobe], 1] + 8.0,
-                                                             V[fp[lobe], 2] + 6.0]), inner_side)
+        ear = ear_info[tag]
+        inner_side = ids[ear["nloc"] < 0]
+        fp[low_c] = _nearest(V, np.array([V[fp[lobe], 0], V[fp[lobe], 1] + 8.0, V[fp[lobe], 2] + 6.0]), inner_side)
         fp[up_c] = _nearest(V, np.array([V[fp[top], 0], V[fp[top], 1] - 10.0, V[fp[top], 2] + 8.0]), inner_side)
     fp["11.4"] = skin.base + 0            # the top pole
     fp["11.5"] = skin.base + 0            # hair is painted on: no thickness above 11.4
@@ -894,30 +896,30 @@ def _contact_and_lid_chains(skin: _Skin, mouth: _MouthCavity, socket_rings) -> t
 
     contact = []
     for pairs, r0, depth in [(lip_pairs, r_mouth, 7.0), (eye_pairs["l"], r_eye, 5.0), (eye_pairs["r"], r_eye, 5.0)]:
-        for (u, l_) in pairs:
-            c = int((u - skin.base - 1) % nc)
-            up_chain = [(u, 1.0)] + chain(r0, c, True, depth)
-            lo_chain = [(l_, 1.0)] + chain(r0, c, False, depth)
+        for (up_vertex, lo_vertex) in pairs:
+            c = int((up_vertex - skin.base - 1) % nc)
+            up_chain = [(up_vertex, 1.0)] + chain(r0, c, True, depth)
+            lo_chain = [(lo_vertex, 1.0)] + chain(r0, c, False, depth)
             contact.append((up_chain, lo_chain))
     # eyelid chains: each lid margin vertex with the lid skin above (below) it, for closing
     lid_chains = {}
     for tag in ("l", "r"):
         lid_chains[tag] = []
-        for (u, l_) in eye_pairs[tag]:
-            c = int((u - skin.base - 1) % nc)
-            lid_chains[tag].append(([(int(u), 1.0)] + chain(r_eye, c, True, 10.0),
-                                    [(int(l_), 1.0)] + chain(r_eye, c, False, 6.0)))
+        for (up_vertex, lo_vertex) in eye_pairs[tag]:
+            c = int((up_vertex - skin.base - 1) % nc)
+            lid_chains[tag].append(([(int(up_vertex), 1.0)] + chain(r_eye, c, True, 10.0),
+                                    [(int(lo_vertex), 1.0)] + chain(r_eye, c, False, 6.0)))
         # the socket rings turn with their margin vertex (closing) and take its contact push
-        loop_e, rids = socket_rings[tag]
+        loop, ring_ids = socket_rings[tag]
         col_pos = {c: i for i, c in enumerate(skin.eyes[tag][0])}
         first = {"l": 1, "r": 1 + len(eye_pairs["l"])}[tag] - 1 + len(lip_pairs)
         for k in (1, 2, 3):
-            for j, (s_, c) in enumerate(loop_e):
-                if s_ == "c":
+            for j, (where, c) in enumerate(loop):
+                if where == "c":
                     continue
                 i = col_pos[c]
-                lid_chains[tag][i][0 if s_ == "u" else 1].append((int(rids[k][j]), 1.0))
-                contact[first + i][0 if s_ == "u" else 1].append((int(rids[k][j]), 1.0))
+                lid_chains[tag][i][0 if where == "u" else 1].append((int(ring_ids[k][j]), 1.0))
+                contact[first + i][0 if where == "u" else 1].append((int(ring_ids[k][j]), 1.0))
     # the lip rings (inner lip surface) follow their slit vertex in contact corrections
     for k in (1, 2):
         ids = mouth.ring_ids[k]
@@ -951,20 +953,20 @@ def build_generic_head() -> dict:
     socket_rings = _eye_sockets(m, skin)
     eye_info = _eyeballs(m)
     teeth = _teeth(m, skin)
-    tg_base, tcen = _tongue(m, teeth)
+    tongue_base, tongue_centre = _tongue(m, teeth)
     ear_info = _ears(m)
 
     V = np.concatenate(m.v)
-    Fc = np.concatenate(m.f)
-    Cc = np.concatenate(m.c)
+    faces = np.concatenate(m.f)
+    colors = np.concatenate(m.c)
 
     fp = {}
     skin_ids = m.parts["skin"]
-    c26, c27 = _mouth_and_chin_points(fp, V, skin, skin_ids)
+    col_2_6, col_2_7 = _mouth_and_chin_points(fp, V, skin, skin_ids)
     _eye_points(fp, V, skin, eye_info)
     _brow_cheek_nose_points(fp, V, skin)
-    _outer_lip_points(fp, V, skin, c26, c27)
-    _teeth_tongue_points(fp, V, teeth, m.parts["tongue"], tg_base, tcen)
+    _outer_lip_points(fp, V, skin, col_2_6, col_2_7)
+    _teeth_tongue_points(fp, V, teeth, m.parts["tongue"], tongue_base, tongue_centre)
     _ear_and_hair_points(fp, V, skin, m.parts, ear_info)
 
     # ---- rigging hints for deform.build_rig (design frame, shifted below)
@@ -986,16 +988,16 @@ def build_generic_head() -> dict:
             np.array([i for i in skin_ids if V[i, 2] + shift[2] < -8 or V[i, 1] + shift[1] > 80
                       or V[i, 1] + shift[1] < -135]),
             mouth.ring_ids[-1], [mouth.centre],
-            np.array([i for i in m.parts["tongue"] if V[i, 2] + shift[2] < tcen[2] - 8]),
+            np.array([i for i in m.parts["tongue"] if V[i, 2] + shift[2] < tongue_centre[2] - 8]),
             np.concatenate([ear_info[t]["base"] + np.where(ear_info[t]["nloc"] < -1.5)[0] for t in ("l", "r")]),
         ]).astype(np.int64),
-        tongue_axis=np.array([0.0, tcen[1], 0.0]) - shift * np.array([0, 1, 0]),
+        tongue_axis=np.array([0.0, tongue_centre[1], 0.0]) - shift * np.array([0, 1, 0]),
         rigid_parts={"l_eyeball": "l", "r_eyeball": "r"},
         neck_plane=np.array([-122.0 - shift[1], 40.0 - shift[2], -0.427]),
     )
     m.parts["teeth"] = np.concatenate([m.parts["upper_teeth"], m.parts["lower_teeth"]])
     parts = {k: np.asarray(v, np.int32) for k, v in m.parts.items()}
-    return dict(vertices=V, faces=Fc.astype(np.int32), colors=np.clip(Cc, 0, 1).astype(np.float32),
+    return dict(vertices=V, faces=faces.astype(np.int32), colors=np.clip(colors, 0, 1).astype(np.float32),
                 parts=parts, fp_vertex={k: int(v) for k, v in fp.items()},
                 fp_position={"7.1": np.zeros(3)}, rig=rig)
 

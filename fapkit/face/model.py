@@ -58,25 +58,26 @@ class HeadModel:
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)
         if self.faces.ndim != 2 or self.faces.shape[1] != 3:
             raise FaceModelError(f"faces must have shape (F, 3), got {self.faces.shape}")
-        nv = len(self.vertices)
-        if len(self.faces) and (self.faces.min() < 0 or self.faces.max() >= nv):
-            raise FaceModelError(f"faces refer to vertex {int(self.faces.max())} but there are only {nv} vertices")
+        n_vertices = len(self.vertices)
+        if len(self.faces) and (self.faces.min() < 0 or self.faces.max() >= n_vertices):
+            raise FaceModelError(f"faces refer to vertex {int(self.faces.max())} but there are only "
+                                 f"{n_vertices} vertices")
         if colors is None:
-            colors = np.tile(np.array([0.86, 0.66, 0.55], np.float32), (nv, 1))
+            colors = np.tile(np.array([0.86, 0.66, 0.55], np.float32), (n_vertices, 1))
         self.colors = np.ascontiguousarray(colors, dtype=np.float32)[:, :3]
-        if self.colors.shape != (nv, 3):
-            raise FaceModelError(f"colors must have shape ({nv}, 3), got {self.colors.shape}")
+        if self.colors.shape != (n_vertices, 3):
+            raise FaceModelError(f"colors must have shape ({n_vertices}, 3), got {self.colors.shape}")
         self.uv = None if uv is None else np.asarray(uv, np.float32)
         self.texture = None if texture is None else np.asarray(texture, np.uint8)
         self.fp_vertex = {k: int(v) for k, v in (fp_vertex or {}).items()}
         for k, i in self.fp_vertex.items():
             spec.feature_point(k)
-            if not 0 <= i < nv:
-                raise FaceModelError(f"feature point {k} names vertex {i}, but the mesh has {nv} vertices")
-        pts = {spec.feature_point(k).name: np.asarray(p, np.float64).reshape(3) for k, p in feature_points.items()}
+            if not 0 <= i < n_vertices:
+                raise FaceModelError(f"feature point {k} names vertex {i}, but the mesh has {n_vertices} vertices")
+        points = {spec.feature_point(k).name: np.asarray(p, np.float64).reshape(3) for k, p in feature_points.items()}
         for k, i in self.fp_vertex.items():
-            pts.setdefault(k, self.vertices[i].copy())
-        self.feature_points = dict(sorted(pts.items(), key=lambda item: spec.feature_point_key(item[0])))
+            points.setdefault(k, self.vertices[i].copy())
+        self.feature_points = dict(sorted(points.items(), key=lambda item: spec.feature_point_key(item[0])))
         self.fapu = fapu if fapu is not None else FapuValues.from_feature_points(self.feature_points)
         problems = self.fapu.problems()
         if problems:
@@ -235,18 +236,18 @@ class HeadModel:
         tri_ids int64 (m,), bary float64 (m, 3)
         """
         from scipy.spatial import cKDTree
-        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        points = np.asarray(points, np.float64).reshape(-1, 3)
         if getattr(self, "_kdtree", None) is None:
             self._kdtree = cKDTree(self.vertices)
             # faces around each vertex: face_of_corner[start[v]:start[v + 1]]
             order = np.argsort(self.faces.ravel(), kind="stable")
             self._faces_around = (order // 3, np.searchsorted(self.faces.ravel()[order],
                                                                np.arange(self.n_vertices + 1)))
-        _, near = self._kdtree.query(pts, k=min(candidates, self.n_vertices))
+        _, near = self._kdtree.query(points, k=min(candidates, self.n_vertices))
         near = np.atleast_2d(near)
-        tris, bary = np.zeros(len(pts), np.int64), np.zeros((len(pts), 3))
+        tris, bary = np.zeros(len(points), np.int64), np.zeros((len(points), 3))
         face_of_corner, start = self._faces_around
-        for m, (p, near_vertices) in enumerate(zip(pts, near)):
+        for m, (p, near_vertices) in enumerate(zip(points, near)):
             cand = np.unique(np.concatenate([face_of_corner[start[v]:start[v + 1]] for v in near_vertices]))
             k, tri_bary = geometry.nearest_triangle(self.vertices[self.faces[cand]], p)
             tris[m], bary[m] = cand[k], tri_bary
