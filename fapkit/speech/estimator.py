@@ -1,7 +1,7 @@
 """The streaming speech-to-FAP estimator (paper sections 4 and 5) and its one-shot wrapper.
 
-Pipeline per block of 1/fps s: resample to 16 kHz (fapkit.audio.StreamResampler) -> energy and LPC
-(features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
+Pipeline per block of 1/fps s: resample to 16 kHz (fapkit.audio.StreamResampler) -> energy and
+LPC (features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
 FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
 be fed in chunks of any size and the frames are the same as for one call on the whole signal.
 
