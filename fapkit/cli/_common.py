@@ -7,10 +7,6 @@ import argparse
 import json
 import math
 import sys
-import warnings
-
-from .. import io as fio
-from ..errors import FapkitWarning
 
 
 def read_with_warnings(path, **kw):
@@ -18,25 +14,9 @@ def read_with_warnings(path, **kw):
 
     The warnings are collected rather than printed, so a command can show them in its report.
     """
-    seq, name, messages, _ = _read(path, False, kw)
-    return seq, name, messages
-
-
-def inspect_with_warnings(path):
-    """As ``read_with_warnings``, plus the format's description of the encoding (a dict, or
-    None for a format without one), from the same single read of the input."""
-    return _read(path, True, {})
-
-
-def _read(path, inspect, kw):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", FapkitWarning)
-        seq, fmt, facts = fio.registry.read_described(path, describe=inspect, **kw)
-    messages = [str(w.message) for w in caught if issubclass(w.category, FapkitWarning)]
-    for w in caught:  # anything else goes on as usual
-        if not issubclass(w.category, FapkitWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return seq, fmt.name, messages, facts
+    from ..describe import read_noting_warnings
+    seq, fmt, messages, _ = read_noting_warnings(path, **kw)
+    return seq, fmt.name, messages
 
 
 def print_json(obj) -> None:

@@ -1,12 +1,28 @@
 """``fapkit convert IN OUT``: between the text ``.fap`` and the binary ``.fba`` formats."""
 from __future__ import annotations
 
-import warnings
-
-from .. import io as fio
-from ..errors import FapkitError, FapkitWarning
-from ..io.fba import MAX_FAP_QUANT
 from ._common import check_outputs, number, positive
+
+
+def _max_fap_quant() -> int:
+    # From the bitstream codec, which loads numba: imported when a value is parsed or the
+    # help is shown, not when the parser is built.
+    from ..io.fba import MAX_FAP_QUANT
+    return MAX_FAP_QUANT
+
+
+def _fap_quant(text):
+    return number(int, low=0, high=_max_fap_quant())(text)
+
+
+class _Later:
+    """A value for an argparse help string (``%(name)s``), computed when the help is shown."""
+
+    def __init__(self, compute):
+        self._compute = compute
+
+    def __str__(self):
+        return str(self._compute())
 
 
 def register(sub) -> None:
@@ -20,8 +36,9 @@ def register(sub) -> None:
     p.add_argument("--format", choices=["fap", "fba"], help="output format (default: from OUT's extension)")
     g = p.add_argument_group(".fba options")
     q = g.add_mutually_exclusive_group()
-    q.add_argument("--fap-quant", type=number(int, low=0, high=MAX_FAP_QUANT), metavar="Q",
-                   help=f"quantiser scale 0..{MAX_FAP_QUANT} (0 = lossless; default 1)")
+    fap_quant = q.add_argument("--fap-quant", type=_fap_quant, metavar="Q",
+                               help="quantiser scale 0..%(max_fap_quant)s (0 = lossless; default 1)")
+    fap_quant.max_fap_quant = _Later(_max_fap_quant)
     q.add_argument("--bitrate", type=positive(float), metavar="BPS",
                    help="instead of --fap-quant: the smallest quantiser whose stream stays within "
                         "this bit rate (bit/s)")
@@ -35,6 +52,11 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import warnings
+
+    from .. import io as fio
+    from ..errors import FapkitError, FapkitWarning
+
     fmt = fio.registry.format_for_output(args.output, args.format)
     kw = {}
     for name in ("fap_quant", "i_interval", "bitrate", "rdo"):

@@ -1,8 +1,6 @@
 """``fapkit plot FILE [FILE2 ...] [--fap NAME ...] -o OUT.png``: FAP trajectories over time."""
 from __future__ import annotations
 
-from .. import io as fio
-from ..plot import plot_sequences
 from ._common import check_outputs
 
 
@@ -22,6 +20,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from .. import io as fio
+    from ..plot import plot_sequences
+
     check_outputs(args.output)
     seqs = [fio.read(f) for f in args.files]
     labels = [str(f) for f in args.files]

@@ -42,7 +42,7 @@ def _size(text):
 
 
 def register(subparsers) -> None:
-    from ..render.renderer import VIEWS
+    from ..render.views import VIEWS
     p = subparsers.add_parser("render", help="render a FAP stream to MP4, GIF or PNG frames",
                               description=DESCRIPTION,
                               formatter_class=argparse.RawDescriptionHelpFormatter)

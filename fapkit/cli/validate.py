@@ -4,7 +4,6 @@ Exit status: 0 when there are no errors, 1 when there are, 2 when the file canno
 """
 from __future__ import annotations
 
-from ..validate import ERROR, WARNING, Finding, validate
 from ._common import print_json, read_with_warnings
 
 
@@ -25,6 +24,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..validate import ERROR, WARNING, Finding, validate
+
     seq, fmt, warns = read_with_warnings(args.file)
     # Every line of the report starts with the file name; a reading warning need not repeat it.
     name = str(args.file)

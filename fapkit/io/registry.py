@@ -83,14 +83,21 @@ register_not_a_stream(lambda head: _media_kind(head) is not None, "")
 def formats() -> tuple:
     """The registered formats: the built-in ones in the order of ``_BUILTIN`` (whichever module
     happened to be imported first), then the others in the order they were registered."""
-    _load_builtin()
-    rank = {m: i for i, m in enumerate(_BUILTIN)}
-    return tuple(sorted(_FORMATS.values(),
-                        key=lambda f: rank.get(getattr(f.reader, "__module__", ""), len(rank))))
+    return tuple(_formats_in_order())
+
+
+def _formats_in_order():
+    """``formats()`` one at a time, importing each built-in codec only when the iteration
+    reaches it: a text stream is recognised without loading the bitstream codec (and numba)."""
+    for module in _BUILTIN:
+        importlib.import_module(module)
+        yield from [f for f in _FORMATS.values() if getattr(f.reader, "__module__", "") == module]
+    yield from [f for f in _FORMATS.values() if getattr(f.reader, "__module__", "") not in _BUILTIN]
 
 
 def get_format(name: str) -> Format:
-    _load_builtin()
+    if name not in _FORMATS:
+        _load_builtin()
     try:
         return _FORMATS[name]
     except KeyError:
@@ -106,10 +113,10 @@ def _load_builtin() -> None:
 
 def detect_format(head: bytes, name: str = "") -> Format:
     """The format of some leading bytes: by content, then by the extension of ``name``."""
-    known_formats = formats()
-    for fmt in known_formats:
+    for fmt in _formats_in_order():
         if fmt.sniff(head):
             return fmt
+    known_formats = formats()
     ext = Path(name).suffix.lower()
     for fmt in known_formats:
         if ext in fmt.extensions:
@@ -130,7 +137,7 @@ def format_for_output(name: str, format: str | None = None) -> Format:
     if format:
         return get_format(format)
     ext = Path(name).suffix.lower()
-    for fmt in formats():
+    for fmt in _formats_in_order():
         if ext in fmt.extensions:
             return fmt
     raise UnknownFormatError(f"{name}: cannot tell the output format from the extension {ext!r}; "

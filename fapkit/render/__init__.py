@@ -3,11 +3,15 @@
 ``Renderer`` draws meshes (``raster.py`` holds the compiled loops), ``render_sequence`` animates
 a head with a FAP stream and writes PNG frames, an animated GIF or an MP4 with the speech audio.
 """
-from .renderer import VIEWS, Renderer
+from .views import VIEWS
 
 
 def __getattr__(name):
-    # The sequence renderer pulls in the head model and tqdm; load it on first use.
+    # The renderer loads numba and the compiled loops, the sequence renderer also the head
+    # model and tqdm: each on first use.
+    if name == "Renderer":
+        from .renderer import Renderer
+        return Renderer
     if name == "render_sequence":
         from .sequence import render_sequence
         return render_sequence

@@ -13,9 +13,7 @@ import numpy as np
 from ..errors import FapkitError
 from ..face.camera import Camera
 from . import raster
-
-#: Camera yaw in degrees for each named view (Camera.looking_at: +yaw shows the face's left side).
-VIEWS = {"front": 0.0, "three-quarter": 30.0, "profile": 90.0}
+from .views import VIEWS
 
 #: Default light: from above, to the viewer's left and in front, in camera coordinates
 #: (x right, y up, z towards the viewer), so every view is lit the same way.
