@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import AudioWarning, DecodeError, FapkitError
+from .errors import ArgumentError, AudioWarning, DecodeError
 
 __all__ = ["audio_name", "open_audio", "AudioSource", "mix_to_mono", "check_rate",
            "StreamResampler", "resample"]
@@ -169,18 +169,18 @@ class AudioSource:
             self.name = audio_name(audio)
         else:
             if sample_rate is None:
-                raise FapkitError("audio given as an array needs sample_rate")
+                raise ArgumentError("audio given as an array needs sample_rate")
             arr = np.asarray(audio, dtype=np.float32)
             if arr.ndim == 1:
                 arr = arr[:, None]
             if arr.ndim != 2:
-                raise FapkitError(f"audio must be (n,) or (n, channels), got {arr.shape}")
+                raise ArgumentError(f"audio must be (n,) or (n, channels), got {arr.shape}")
             self._array = arr
             self.sample_rate = int(sample_rate)
             ch, total = arr.shape[1], arr.shape[0]
             self.name = "<audio array>"
         if self.sample_rate <= 0:
-            raise FapkitError(f"{self.name}: sample rate must be positive, got {self.sample_rate}")
+            raise ArgumentError(f"{self.name}: sample rate must be positive, got {self.sample_rate}")
         self._in_channels = ch
         self.channels = ch if ch <= 2 else 1
         if ch > 2:
@@ -219,7 +219,7 @@ def mix_to_mono(data, *, source="<audio>") -> np.ndarray:
     if data.ndim == 1:
         return data
     if data.ndim != 2:
-        raise FapkitError(f"{source}: audio must be (n,) or (n, channels), got shape {data.shape}")
+        raise ArgumentError(f"{source}: audio must be (n,) or (n, channels), got shape {data.shape}")
     if data.shape[1] > 1:
         warnings.warn(f"{source}: {data.shape[1]} channels mixed down to mono by averaging",
                       AudioWarning, stacklevel=3)
@@ -230,7 +230,7 @@ def mix_to_mono(data, *, source="<audio>") -> np.ndarray:
 def check_rate(rate, *, source="<audio>") -> int:
     """Refuse a sample rate that is not a positive whole number of Hz. Returns int Hz."""
     if not float(rate).is_integer() or rate <= 0:
-        raise FapkitError(f"{source}: sample rate must be a positive whole number of Hz, got {rate}")
+        raise ArgumentError(f"{source}: sample rate must be a positive whole number of Hz, got {rate}")
     return int(rate)
 
 

@@ -13,7 +13,7 @@ from typing import Iterable, Iterator, Mapping
 import numpy as np
 
 from . import spec
-from .errors import FapkitError
+from .errors import ArgumentError
 
 #: viseme_select1, viseme_select2, viseme_blend, viseme_def (spec/high_level_fields.csv)
 NUM_VISEME_FIELDS = len(spec.high_level_fields(spec.fap("viseme").number))
@@ -73,12 +73,12 @@ class FapSequence:
         mask = np.asarray(mask, dtype=bool)
         values = np.asarray(values)
         if mask.shape != (n, spec.NUM_FAPS):
-            raise FapkitError(f"mask must have shape ({n}, {spec.NUM_FAPS}), got {mask.shape}")
+            raise ArgumentError(f"mask must have shape ({n}, {spec.NUM_FAPS}), got {mask.shape}")
         if values.shape != (n, spec.NUM_FAPS):
-            raise FapkitError(f"values must have shape ({n}, {spec.NUM_FAPS}), got {values.shape}")
+            raise ArgumentError(f"values must have shape ({n}, {spec.NUM_FAPS}), got {values.shape}")
         if values.dtype.kind == "f":
             if not np.all(np.isfinite(values[mask])):
-                raise FapkitError("values must be finite")
+                raise ArgumentError("values must be finite")
             values = np.rint(values)
         values = np.where(mask, values, 0).astype(np.int32)
         values[:, :2] = 0
@@ -96,7 +96,7 @@ class FapSequence:
             return np.zeros((n, width), np.int32)
         arr = np.asarray(arr)
         if arr.shape != (n, width):
-            raise FapkitError(f"{what} must have shape ({n}, {width}), got {arr.shape}")
+            raise ArgumentError(f"{what} must have shape ({n}, {width}), got {arr.shape}")
         return np.where(present[:, None], arr, 0).astype(np.int32)
 
     # ------------------------------------------------------------------ construction
@@ -134,14 +134,14 @@ class FapSequence:
         if expression is not None:
             lengths.add(len(expression))
         if len(lengths) > 1:
-            raise FapkitError(f"all tracks must have the same length, got {sorted(lengths)}")
+            raise ArgumentError(f"all tracks must have the same length, got {sorted(lengths)}")
         n = lengths.pop() if lengths else 0
         values = np.zeros((n, spec.NUM_FAPS), np.float64)
         mask = np.zeros((n, spec.NUM_FAPS), bool)
         for key, track in tracks.items():
             f = spec.fap(key)
             if f.is_high_level:
-                raise FapkitError(f"FAP {f.number} ({f.name}) is given as the viseme/expression argument")
+                raise ArgumentError(f"FAP {f.number} ({f.name}) is given as the viseme/expression argument")
             values[:, f.index] = np.asarray(track, dtype=np.float64)
             mask[:, f.index] = True
         if viseme is not None:
@@ -167,10 +167,10 @@ class FapSequence:
         """Join sequences of the same frame rate end to end (frame numbers kept as they are)."""
         parts = list(parts)
         if not parts:
-            raise FapkitError("nothing to concatenate")
+            raise ArgumentError("nothing to concatenate")
         fps = parts[0].fps
         if any(p.fps != fps for p in parts):
-            raise FapkitError("cannot concatenate sequences of different frame rates")
+            raise ArgumentError("cannot concatenate sequences of different frame rates")
         return cls(fps, np.concatenate([p.frame_numbers for p in parts]),
                    np.concatenate([p.mask for p in parts]), np.concatenate([p.values for p in parts]),
                    np.concatenate([p.viseme for p in parts]),

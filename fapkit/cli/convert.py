@@ -55,7 +55,7 @@ def run(args) -> int:
     import warnings
 
     from .. import io as fio
-    from ..errors import FapkitError, FapkitWarning
+    from ..errors import ArgumentError, FapkitWarning
 
     fmt = fio.registry.format_for_output(args.output, args.format)
     kw = {}
@@ -63,7 +63,7 @@ def run(args) -> int:
         value = getattr(args, name)
         if value is not None:
             if fmt.name != "fba":
-                raise FapkitError(f"--{name.replace('_', '-')} applies to .fba output only")
+                raise ArgumentError(f"--{name.replace('_', '-')} applies to .fba output only")
             kw[name] = value
     check_outputs(args.output)
     with warnings.catch_warnings():

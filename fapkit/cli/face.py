@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 
 
 def register(subparsers) -> None:
@@ -49,7 +49,7 @@ def run_export(args: argparse.Namespace) -> int:
 
 def run_info(args: argparse.Namespace) -> int:
     if args.feature_points and not args.file:
-        raise FapkitError("--feature-points goes with FILE (the generic head has its own)")
+        raise ArgumentError("--feature-points goes with FILE (the generic head has its own)")
     head = _head(args.file, args.feature_points)
     info = head.info()
     print(f"head: {info['name']}")

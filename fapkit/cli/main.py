@@ -51,9 +51,18 @@ def _format_warning(message, category, filename, lineno, line=None):
     return f"fapkit: warning: {getattr(category, '__name__', 'Warning')}: {message}\n"
 
 
+#: Where a file fapkit knows but that is not a FAP stream belongs on the command line, by the
+#: ``file_kind`` of the error reading it as a stream gave (the library does not name options).
+FILE_KIND_HINTS = {"face": "give it to validate --face or render --face-points"}
+
+
 def error_message(exc: BaseException) -> str:
     """The one line a user sees for an error: for an ``OSError`` the file first, then what went
-    wrong ("x.fap: no such file or directory"), without Python's "[Errno 2]" decoration."""
+    wrong ("x.fap: no such file or directory"), without Python's "[Errno 2]" decoration; for a
+    face file read as a stream, the options that take it."""
+    hint = FILE_KIND_HINTS.get(getattr(exc, "file_kind", None))
+    if hint:
+        return f"{exc}; {hint}"
     if isinstance(exc, OSError) and exc.strerror:
         what = exc.strerror[:1].lower() + exc.strerror[1:]
         if exc.filename is not None and exc.filename2 is not None:

@@ -5,7 +5,7 @@ import argparse
 import sys
 import warnings
 
-from ..errors import FapkitError, FapkitWarning
+from ..errors import ArgumentError, FapkitWarning
 from ._common import check_outputs, positive
 
 DESCRIPTION = """\
@@ -78,10 +78,10 @@ def run(args) -> int:
     from ..render.writers import output_kind
 
     if args.face_points and not args.face:
-        raise FapkitError("--face-points goes with --face")
+        raise ArgumentError("--face-points goes with --face")
     w, h = args.size
     if max(w, h) * args.supersample > MAX_DRAWN_SIDE:
-        raise FapkitError(f"--size {w}x{h} with --supersample {args.supersample} draws "
+        raise ArgumentError(f"--size {w}x{h} with --supersample {args.supersample} draws "
                           f"{w * args.supersample}x{h * args.supersample} pixels; at most "
                           f"{MAX_DRAWN_SIDE} a side (lower --size or --supersample)")
     kind = output_kind(args.output)
@@ -93,12 +93,12 @@ def run(args) -> int:
                                         f"the {kind.upper()} gets a white background"), stacklevel=2)
     seq = fapkit.read(args.input)
     if not len(seq):
-        raise FapkitError(f"{args.input}: the stream has no frames to render")
+        raise ArgumentError(f"{args.input}: the stream has no frames to render")
     fps_out = float(args.fps or seq.fps)
     n_out = output_frame_count(seq, fps_out)
     if n_out > MAX_OUTPUT_FRAMES:
         fn = seq.frame_numbers
-        raise FapkitError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "
+        raise ArgumentError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "
                           f"output frames at {fps_out:g} fps ({n_out / fps_out / 3600:.4g} hours); at "
                           f"most {MAX_OUTPUT_FRAMES} (are the frame numbers right?)")
     head = None

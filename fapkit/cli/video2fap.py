@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 from ._common import check_outputs, number, positive
 
 #: Names the debug video may have: containers that take the H.264 stream it writes.
@@ -70,7 +70,7 @@ def run(args) -> int:
     # Before the tracking, which takes a while: an output it could not write fails now.
     fio.registry.format_for_output(args.output)
     if args.debug_video and Path(args.debug_video).suffix.lower() not in DEBUG_VIDEO_EXTENSIONS:
-        raise FapkitError(f"{args.debug_video}: the debug video is H.264 in an MP4 container; name "
+        raise ArgumentError(f"{args.debug_video}: the debug video is H.264 in an MP4 container; name "
                           f"it {' or '.join(DEBUG_VIDEO_EXTENSIONS)}")
     check_outputs(args.output, side, args.debug_video)
     layout = None

@@ -499,8 +499,6 @@ def _sniff_points(head: bytes) -> bool:
 
 # Reading one of these as a FAP stream says what it is and where it belongs (registry).
 register_not_a_stream(_sniff_xface, "this is an Xface .fdp face definition (the feature points of "
-                      "a face), not a FAP stream; it is used as the face: validate --face, render "
-                      "--face-points")
+                      "a face), not a FAP stream; it is used as the face", kind="face")
 register_not_a_stream(_sniff_points, "this is a fapkit feature-point file (the feature points of a "
-                      "face), not a FAP stream; it is used as the face: validate --face, render "
-                      "--face-points")
+                      "face), not a FAP stream; it is used as the face", kind="face")

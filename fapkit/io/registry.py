@@ -59,10 +59,12 @@ def register_format(fmt: Format) -> None:
     _FORMATS[fmt.name] = fmt
 
 
-def register_not_a_stream(sniff: Callable, what: str) -> None:
+def register_not_a_stream(sniff: Callable, what: str, kind: str | None = None) -> None:
     """Name a kind of file that is not a FAP stream. ``sniff(head: bytes) -> bool`` as for a
-    Format; ``what`` completes "FILE: ..." in the error ``detect_format`` raises for it."""
-    _NOT_STREAMS.append((sniff, what))
+    Format; ``what`` completes "FILE: ..." in the error ``detect_format`` raises for it; ``kind``
+    (e.g. ``"face"``) is set as that error's ``file_kind``, so that a caller can say where such
+    a file belongs in its own terms (the command line names its options)."""
+    _NOT_STREAMS.append((sniff, what, kind))
 
 
 def _media_kind(head: bytes):
@@ -122,10 +124,12 @@ def detect_format(head: bytes, name: str = "") -> Format:
         if ext in fmt.extensions:
             return fmt
     known = ", ".join(f"{f.name} ({'/'.join(f.extensions)})" for f in known_formats)
-    for sniff, what in _NOT_STREAMS:
+    for sniff, what, kind in _NOT_STREAMS:
         if sniff(head):
             what = what or f"this is {_media_kind(head)}, not a FAP stream"
-            raise UnknownFormatError(f"{name or '<stream>'}: {what} (FAP stream formats: {known})")
+            exc = UnknownFormatError(f"{name or '<stream>'}: {what} (FAP stream formats: {known})")
+            exc.file_kind = kind
+            raise exc
     if not head:
         raise UnknownFormatError(f"{name or '<stream>'}: the file is empty, expected a FAP stream "
                                  f"({known})")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 from ..face.camera import Camera
 from . import raster
 from .views import VIEWS
@@ -26,7 +26,7 @@ def _unit(v, what) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64).reshape(-1)
     n = np.linalg.norm(v) if v.shape == (3,) else 0.0
     if not (n > 0 and np.isfinite(n)):
-        raise FapkitError(f"{what} must be a non-zero 3-vector, got {v.tolist()}")
+        raise ArgumentError(f"{what} must be a non-zero 3-vector, got {v.tolist()}")
     return v / n
 
 
@@ -69,16 +69,16 @@ class Renderer:
                  margin=0.9, threads=1):
         self.width, self.height = int(width), int(height)
         if self.width < 1 or self.height < 1:
-            raise FapkitError(f"image size must be positive, got {width}x{height}")
+            raise ArgumentError(f"image size must be positive, got {width}x{height}")
         if view not in VIEWS:
-            raise FapkitError(f"unknown view {view!r}: one of {', '.join(VIEWS)}")
+            raise ArgumentError(f"unknown view {view!r}: one of {', '.join(VIEWS)}")
         self.supersample = int(supersample)
         if self.supersample < 1:
-            raise FapkitError(f"supersample must be >= 1, got {supersample}")
+            raise ArgumentError(f"supersample must be >= 1, got {supersample}")
         if shading not in ("gouraud", "phong"):
-            raise FapkitError(f"shading must be 'gouraud' or 'phong', got {shading!r}")
+            raise ArgumentError(f"shading must be 'gouraud' or 'phong', got {shading!r}")
         if camera is not None and (camera.width, camera.height) != (self.width, self.height):
-            raise FapkitError(f"camera is {camera.width}x{camera.height} but the renderer is "
+            raise ArgumentError(f"camera is {camera.width}x{camera.height} but the renderer is "
                               f"{self.width}x{self.height}")
         self.view = view
         self.camera = camera
@@ -114,7 +114,7 @@ class Renderer:
         """
         p = np.asarray(vertices, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3 or len(p) == 0 or not np.all(np.isfinite(p)):
-            raise FapkitError(f"vertices must be a finite (V, 3) array, got shape {p.shape}")
+            raise ArgumentError(f"vertices must be a finite (V, 3) array, got shape {p.shape}")
         probe = Camera.looking_at(np.zeros(3), 1.0, self.width, self.height, self.fov_y_deg,
                                   VIEWS[self.view])
         R = probe.R
@@ -164,33 +164,33 @@ class Renderer:
         f = np.ascontiguousarray(faces, dtype=np.int32)
         nv = len(v)
         if v.ndim != 2 or v.shape[1] != 3:
-            raise FapkitError(f"vertices must have shape (V, 3), got {v.shape}")
+            raise ArgumentError(f"vertices must have shape (V, 3), got {v.shape}")
         if f.ndim != 2 or f.shape[1] != 3:
-            raise FapkitError(f"faces must have shape (F, 3), got {f.shape}")
+            raise ArgumentError(f"faces must have shape (F, 3), got {f.shape}")
         if len(f) and (f.min() < 0 or f.max() >= nv):
-            raise FapkitError(f"faces index vertices 0..{nv - 1}, found {f.min()}..{f.max()}")
+            raise ArgumentError(f"faces index vertices 0..{nv - 1}, found {f.min()}..{f.max()}")
         if not np.all(np.isfinite(v)):
-            raise FapkitError("vertices contain NaN or infinity")
+            raise ArgumentError("vertices contain NaN or infinity")
         if colors is None:
             # Untextured meshes default to light grey; a texture alone shows its own colours.
             c = np.full((nv, 3), 1.0 if texture is not None else 0.8, np.float32)
         else:
             c = np.ascontiguousarray(colors, dtype=np.float32)
             if c.shape != (nv, 3):
-                raise FapkitError(f"colors must have shape ({nv}, 3), got {c.shape}")
+                raise ArgumentError(f"colors must have shape ({nv}, 3), got {c.shape}")
         flags = _FLAG_PERSPECTIVE if self.perspective_correct else 0
         if self.cull_back_faces:
             flags |= _FLAG_CULL
         uvs, tex = self._empty_uv, self._empty_tex
         if texture is not None:
             if uv is None:
-                raise FapkitError("a texture needs uv coordinates")
+                raise ArgumentError("a texture needs uv coordinates")
             uvs = np.ascontiguousarray(uv, dtype=np.float32)
             tex = np.ascontiguousarray(texture, dtype=np.uint8)
             if uvs.shape != (nv, 2):
-                raise FapkitError(f"uv must have shape ({nv}, 2), got {uvs.shape}")
+                raise ArgumentError(f"uv must have shape ({nv}, 2), got {uvs.shape}")
             if tex.ndim != 3 or tex.shape[2] != 3 or tex.shape[0] < 1 or tex.shape[1] < 1:
-                raise FapkitError(f"texture must be uint8 (H, W, 3), got {tex.shape}")
+                raise ArgumentError(f"texture must be uint8 (H, W, 3), got {tex.shape}")
             flags |= _FLAG_TEXTURE
         if self.camera is None:
             self.fit(v)
@@ -208,7 +208,7 @@ class Renderer:
         else:
             n = np.asarray(normals, dtype=np.float64)
             if n.shape != (nv, 3):
-                raise FapkitError(f"normals must have shape ({nv}, 3), got {n.shape}")
+                raise ArgumentError(f"normals must have shape ({nv}, 3), got {n.shape}")
             n = n @ R.T
             n_cam[:] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
         if self.shading == "gouraud":

@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import spec
 from ..audio import AudioSource
-from ..errors import FapkitError
+from ..errors import ArgumentError
 from .renderer import Renderer
 from .writers import open_writer, output_kind
 
@@ -37,10 +37,10 @@ def output_frame_count(seq, fps=None) -> int:
     fps : float or None, output frame rate (None: the stream's)
     """
     if len(seq) == 0:
-        raise FapkitError("the stream has no frames to render")
+        raise ArgumentError("the stream has no frames to render")
     fps_out = float(seq.fps if fps is None else fps)
     if not fps_out > 0:
-        raise FapkitError(f"the output frame rate must be positive, got {fps}")
+        raise ArgumentError(f"the output frame rate must be positive, got {fps}")
     return max(1, int(round((seq.duration - float(seq.times[0])) * fps_out)))
 
 
@@ -84,7 +84,7 @@ def _marker_points(head, extra_points):
     tri = np.asarray(tri, dtype=np.int64).reshape(-1)
     bary = np.asarray(bary, dtype=np.float64).reshape(-1, 3)
     if len(tri) != len(bary):
-        raise FapkitError(f"extra_points: {len(tri)} triangle ids but {len(bary)} barycentric rows")
+        raise ArgumentError(f"extra_points: {len(tri)} triangle ids but {len(bary)} barycentric rows")
     return tri, bary, opts
 
 

@@ -24,7 +24,8 @@ import numpy as np
 from .._files import OutputWriter, atomic_output, open_output
 from .._mp4 import Mp4Writer, check_frame, flatten
 from ..audio import AudioSource
-from ..errors import AudioWarning, EncodeError, FapkitError, MissingDependencyError
+from ..errors import (ArgumentError, AudioWarning, EncodeError, MissingDependencyError,
+                      UnknownFormatError)
 
 # ---------------------------------------------------------------------------------------- PNG
 
@@ -104,13 +105,13 @@ class PngFolderWriter(FrameWriter):
     def __init__(self, folder, pattern="frame_{:06d}.png", size=None):
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
-            raise FapkitError(f"{self.folder}: exists and is not a folder")
+            raise ArgumentError(f"{self.folder}: exists and is not a folder")
         self.folder.mkdir(parents=True, exist_ok=True)
         # Frames of an earlier, longer render would silently remain beside the new ones; refuse
         # rather than delete files the user may want.
         stale = sorted(self.folder.glob(pattern.split("{")[0] + "*" + Path(pattern).suffix))
         if stale:
-            raise FapkitError(f"{self.folder}: already holds {len(stale)} frame file(s) such as "
+            raise ArgumentError(f"{self.folder}: already holds {len(stale)} frame file(s) such as "
                               f"{stale[0].name}; render into an empty or new folder")
         self.pattern, self.size = pattern, size
         self.n_frames = 0
@@ -203,7 +204,7 @@ def output_kind(path) -> str:
         return "gif"
     if ext == "":
         return "png"
-    raise FapkitError(f"{path}: cannot tell the output from the extension {ext!r}; use .mp4, .gif "
+    raise UnknownFormatError(f"{path}: cannot tell the output from the extension {ext!r}; use .mp4, .gif "
                       "or a folder (ending in /) for PNG frames")
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import spec
-from ..errors import FapkitError
+from ..errors import ArgumentError
 
 #: Default unknown FAPs (paper section 3: open jaw, stretch and raise of both lip corners).
 DEFAULT_FAPS = ("open_jaw", "stretch_l_cornerlip", "stretch_r_cornerlip", "raise_l_cornerlip",
@@ -53,13 +53,13 @@ def parse_faps(text) -> tuple:
             continue
         f = spec.fap(item.strip() if isinstance(item, str) else item)
         if f.is_high_level:
-            raise FapkitError(f"FAP {f.number} ({f.name}) is high-level; the estimator takes low-level FAPs")
+            raise ArgumentError(f"FAP {f.number} ({f.name}) is high-level; the estimator takes low-level FAPs")
         if f.name in HEAD_ROTATION_FAPS:
-            raise FapkitError(f"FAP {f.number} ({f.name}) is the head rotation, which is always estimated")
+            raise ArgumentError(f"FAP {f.number} ({f.name}) is the head rotation, which is always estimated")
         if f.number not in out:
             out.append(f.number)
     if not out:
-        raise FapkitError("no FAPs to estimate")
+        raise ArgumentError("no FAPs to estimate")
     return tuple(out)
 
 
@@ -193,13 +193,13 @@ class MarkerModel:
         self.faps = tuple(int(f) for f in self.faps)
         k, s = self.grid.shape
         if self.disp.shape != (k, s, len(self.neutral), 3) or len(self.faps) != k or s < 2:
-            raise FapkitError("MarkerModel: grid (k, s), disp (k, s, m, 3) and faps (k,) disagree")
+            raise ArgumentError("MarkerModel: grid (k, s), disp (k, s, m, 3) and faps (k,) disagree")
         # slope of each segment, (k, s-1, m, 3), mm per FAPU
         self._slopes = np.diff(self.disp, axis=1) / np.diff(self.grid, axis=1)[:, :, None, None]
         if self.primary is not None:
             self.cross = np.asarray(self.cross, np.float64)
             if self.cross.shape != (s, k, len(self.neutral), 3):
-                raise FapkitError("MarkerModel: cross must be (s, k, m, 3)")
+                raise ArgumentError("MarkerModel: cross must be (s, k, m, 3)")
             self._cross_slopes = (np.diff(self.cross, axis=0)
                                   / np.diff(self.grid[self.primary])[:, None, None, None])
 
@@ -484,7 +484,7 @@ class Estimator:
         self.pull = float(neutral_px) ** 2
         self.exact = bool(exact)
         if self.exact and not model.has_head:
-            raise FapkitError("exact motion compensation needs a model made by MarkerModel.from_head")
+            raise ArgumentError("exact motion compensation needs a model made by MarkerModel.from_head")
         self.camera = camera
         self.tolerance = float(tolerance)
         self.max_iterations = int(max_iterations)
@@ -508,7 +508,7 @@ class Estimator:
         their whole range: the layout cannot measure them. Returns their numbers."""
         import warnings
 
-        from .markers import MarkerWarning
+        from ..errors import MarkerWarning
         obs = self.observability()[6:]
         weak = [f for f, o in zip(self.model.faps, obs) if o < min_px]
         for f, o in zip(self.model.faps, obs):

@@ -21,7 +21,7 @@ import numpy as np
 
 from .._mp4 import Mp4Writer
 from .._optional import import_optional
-from ..errors import DecodeError, FapkitError
+from ..errors import ArgumentError, DecodeError
 from ..face.camera import Camera
 
 #: Vertical field of view assumed when no camera is given, degrees.
@@ -51,7 +51,7 @@ def open_frames(source):
         if path.is_dir():
             files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)
             if not files:
-                raise FapkitError(f"{path}: a frame folder must hold PNG files (frame_0000.png, ...)")
+                raise DecodeError(f"{path}: a frame folder must hold PNG files (frame_0000.png, ...)")
             fps = _folder_fps(path)
             return (_read_png(p) for p in files), {"fps": fps, "frames": len(files), "source": str(path)}
         if not path.exists():
@@ -164,7 +164,7 @@ def resolve_camera(camera, width, height) -> Camera:
     try:
         return Camera.from_string(text, width, height)
     except ValueError as exc:
-        raise FapkitError(str(exc)) from None
+        raise ArgumentError(str(exc)) from None
 
 
 class VideoWriter(Mp4Writer):

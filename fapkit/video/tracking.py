@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import spec
-from ..errors import FapkitError
+from ..errors import DecodeError
 from ..stream import FapSequence
 from . import markers as mk
 from .estimate import DEFAULT_FAPS, Estimator, FrameEstimate, HeadState, MarkerModel, orthonormalize
@@ -201,9 +201,9 @@ class Tracker:
         blobs = mk.find_blobs(image, self.t1, self.t2, self.min_pixels)
         m = self.model.n_markers
         if len(blobs) < 4:
-            raise FapkitError(f"first frame: only {len(blobs)} marker regions found (eq. 1 with "
+            raise DecodeError(f"first frame: only {len(blobs)} marker regions found (eq. 1 with "
                               f"T1={self.t1:.3f}, T2={self.t2:.1f}); {m} markers expected. "
-                              "Check the thresholds (--t1/--t2) and that the markers are green.")
+                              "Check the thresholds T1, T2 and that the markers are green.")
         cam = copy.deepcopy(self.camera)
         known_pose = self._has_pose()
         if not known_pose:
@@ -235,7 +235,7 @@ class Tracker:
             s, R2, t2 = _fit_similarity(pred[ok], blobs.centers[assign[ok]])
         ok = assign >= 0
         if ok.sum() < 4:
-            raise FapkitError(f"first frame: could not tell which of the {len(blobs)} regions are the "
+            raise DecodeError(f"first frame: could not tell which of the {len(blobs)} regions are the "
                               f"{m} markers (only {int(ok.sum())} matched the projected layout)")
         uv = np.full((m, 2), np.nan)
         uv[ok] = blobs.centers[assign[ok]]
@@ -386,7 +386,7 @@ def estimate_video(path_or_frames, camera=None, *, fps=None, head=None, layout=N
     try:
         first = next(frames)
     except StopIteration:
-        raise FapkitError(f"{meta.get('source', 'video')}: no frames") from None
+        raise DecodeError(f"{meta.get('source', 'video')}: no frames") from None
     h, w = np.asarray(first).shape[:2]
     camera = vio.resolve_camera(camera, w, h)
     options = {}
