@@ -123,6 +123,9 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     """
     from tqdm import tqdm
 
+    from .._jit import needs_compiling
+    from . import raster
+
     if head is None:
         head = default_head()
     rows = output_rows(seq, fps)
@@ -152,7 +155,13 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     expressions = _held_fields(sent[:, spec.fap("expression").index], seq.expression)
     writer = open_writer(out_path, renderer.width, renderer.height, fps_out, audio=source,
                          background=background if background is not None else (1.0, 1.0, 1.0))
-    with writer, tqdm(total=len(rows), disable=not progress, unit="frame", desc="render") as bar:
+    # The first run compiles the rasterizer (numba, about 10 s, cached after): a rate measured
+    # over that pause would promise an ETA of many minutes, so the bar says what is going on and
+    # starts its clock at the first frame. (The deformation's one small loop compiles in about
+    # a second, and only for a stream that turns the jaw or the head: not worth a word.)
+    compiling = progress and needs_compiling(raster)
+    with writer, tqdm(total=len(rows), disable=not progress, unit="frame",
+                      desc="render: compiling (first run only)" if compiling else "render") as bar:
         last_row, image = -1, None
         for row in rows:
             if row != last_row:  # held frames are drawn once
@@ -168,5 +177,9 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                 image = renderer.draw_head(head, vertices, **kw)
                 last_row = row
             writer.write(image)
+            if compiling:
+                compiling = False
+                bar.set_description("render", refresh=False)
+                bar.reset()
             bar.update(1)
     return out_path
