@@ -73,3 +73,10 @@ def test_validate_is_the_function_whichever_import_comes_first():
             "import fapkit.io\nassert fapkit.io.read is fapkit.read")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
                    env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+
+
+def test_star_import_gives_every_public_name():
+    namespace = {}
+    exec("from fapkit import *", namespace)
+    import fapkit
+    assert {n: namespace[n] for n in fapkit.__all__} == {n: getattr(fapkit, n) for n in fapkit.__all__}
