@@ -89,6 +89,7 @@ def run(args) -> int:
     fio.write(seq, args.output)
     diag.write_csv(side)
     if args.debug_video:
+        from ..video.io import write_debug_video
         write_debug_video(args.input, diag, args.debug_video)
     if not args.quiet:
         s = diag.summary()
@@ -96,28 +97,3 @@ def run(args) -> int:
               f"per frame (max {s['max_iterations']}), residual {s['mean_residual_px']:.2f} px, "
               f"{s['frames_with_lost_markers']} frames with lost markers; side file {side}")
     return 0
-
-
-def write_debug_video(source, diag, path) -> None:
-    """Re-read ``source`` and write it with the detected and re-projected markers drawn."""
-    from ..video import io as vio
-    frames, meta = vio.open_frames(source)
-    writer = None
-    try:
-        for i, img in enumerate(frames):
-            if i >= len(diag.iterations):
-                break
-            out = vio.draw_markers(img, diag.detected[i], diag.projected[i], diag.status[i])
-            if writer is None:
-                h, w = out.shape[:2]
-                writer = vio.VideoWriter(path, diag.fps, w + (w % 2), h + (h % 2))
-            if out.shape[0] % 2 or out.shape[1] % 2:  # H.264 wants even sizes
-                import numpy as np
-                out = np.pad(out, ((0, out.shape[0] % 2), (0, out.shape[1] % 2), (0, 0)))
-            writer.write(out)
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
-    if writer is not None:
-        writer.close()

@@ -230,3 +230,28 @@ def draw_markers(image, detected, projected, status=None) -> np.ndarray:
             put(vi, ui + d, (255, 255, 255))
             put(vi + d, ui, (255, 255, 255))
     return out
+
+
+def write_debug_video(source, diag, path) -> None:
+    """Re-read the video ``source`` (as ``open_frames`` takes it) and write it to the MP4
+    ``path`` with the markers ``diag`` (a ``VideoDiagnostics`` of that video) detected and
+    re-projected drawn (``draw_markers``), one output frame per tracked frame."""
+    frames, meta = open_frames(source)
+    writer = None
+    try:
+        for i, img in enumerate(frames):
+            if i >= len(diag.iterations):
+                break
+            out = draw_markers(img, diag.detected[i], diag.projected[i], diag.status[i])
+            if writer is None:
+                h, w = out.shape[:2]
+                writer = VideoWriter(path, diag.fps, w + (w % 2), h + (h % 2))
+            if out.shape[0] % 2 or out.shape[1] % 2:  # H.264 wants even sizes
+                out = np.pad(out, ((0, out.shape[0] % 2), (0, out.shape[1] % 2), (0, 0)))
+            writer.write(out)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if writer is not None:
+        writer.close()
