@@ -5,7 +5,7 @@ import argparse
 import sys
 import warnings
 
-from ..errors import FapkitError, FapkitWarning
+from ..errors import ArgumentError, FapkitWarning
 from ._common import check_outputs, positive
 
 DESCRIPTION = """\
@@ -42,7 +42,7 @@ def _size(text):
 
 
 def register(subparsers) -> None:
-    from ..render.renderer import VIEWS
+    from ..render.views import VIEWS
     p = subparsers.add_parser("render", help="render a FAP stream to MP4, GIF or PNG frames",
                               description=DESCRIPTION,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,14 +74,14 @@ def register(subparsers) -> None:
 def run(args) -> int:
     import fapkit
     from ..render import render_sequence
-    from ..render.sequence import DEFAULT_BACKGROUND
+    from ..render.sequence import DEFAULT_BACKGROUND, output_frame_count
     from ..render.writers import output_kind
 
     if args.face_points and not args.face:
-        raise FapkitError("--face-points goes with --face")
+        raise ArgumentError("--face-points goes with --face")
     w, h = args.size
     if max(w, h) * args.supersample > MAX_DRAWN_SIDE:
-        raise FapkitError(f"--size {w}x{h} with --supersample {args.supersample} draws "
+        raise ArgumentError(f"--size {w}x{h} with --supersample {args.supersample} draws "
                           f"{w * args.supersample}x{h * args.supersample} pixels; at most "
                           f"{MAX_DRAWN_SIDE} a side (lower --size or --supersample)")
     kind = output_kind(args.output)
@@ -93,20 +93,17 @@ def run(args) -> int:
                                         f"the {kind.upper()} gets a white background"), stacklevel=2)
     seq = fapkit.read(args.input)
     if not len(seq):
-        raise FapkitError(f"{args.input}: the stream has no frames to render")
+        raise ArgumentError(f"{args.input}: the stream has no frames to render")
     fps_out = float(args.fps or seq.fps)
-    n_out = round((seq.duration - float(seq.times[0])) * fps_out)   # as render.output_rows counts
+    n_out = output_frame_count(seq, fps_out)
     if n_out > MAX_OUTPUT_FRAMES:
         fn = seq.frame_numbers
-        raise FapkitError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "
+        raise ArgumentError(f"{args.input}: frames {fn[0]}..{fn[-1]} at {seq.fps:g} fps make {n_out} "
                           f"output frames at {fps_out:g} fps ({n_out / fps_out / 3600:.4g} hours); at "
                           f"most {MAX_OUTPUT_FRAMES} (are the frame numbers right?)")
     head = None
     if args.face:
-        try:
-            from ..face import load_head
-        except ImportError:
-            raise FapkitError("--face needs fapkit.face.load_head, which this build lacks") from None
+        from ..face import load_head
         head = load_head(args.face, args.face_points)
     out = render_sequence(seq, args.output, head=head, size=args.size, view=args.view,
                           fps=args.fps, audio=args.audio,

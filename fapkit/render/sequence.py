@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import FapkitError
+from .. import spec
+from ..audio import AudioSource
+from ..errors import ArgumentError
 from .renderer import Renderer
-from .writers import AudioSource, open_writer, output_kind
+from .writers import open_writer, output_kind
 
 #: Default background: a light grey-blue that sets off skin without the glare of white.
 DEFAULT_BACKGROUND = (0.80, 0.84, 0.88)
@@ -21,15 +23,29 @@ DEFAULT_BACKGROUND = (0.80, 0.84, 0.88)
 
 def default_head():
     """The head drawn when none is given: ``fapkit.face.generic_head()``."""
-    try:
-        from ..face import generic_head
-    except ImportError as exc:
-        raise FapkitError(f"the generic head is not available in this build ({exc}); pass a head") from None
+    from ..face import generic_head
     return generic_head()
 
 
+def output_frame_count(seq, fps=None) -> int:
+    """How many frames ``render_sequence`` writes: ``round((duration - t0) * fps)``, at least 1,
+    where ``t0`` is the time of the first frame (the output starts there).
+
+    Parameters
+    ----------
+    seq : FapSequence, at least one frame
+    fps : float or None, output frame rate (None: the stream's)
+    """
+    if len(seq) == 0:
+        raise ArgumentError("the stream has no frames to render")
+    fps_out = float(seq.fps if fps is None else fps)
+    if not fps_out > 0:
+        raise ArgumentError(f"the output frame rate must be positive, got {fps}")
+    return max(1, int(round((seq.duration - float(seq.times[0])) * fps_out)))
+
+
 def output_rows(seq, fps=None) -> np.ndarray:
-    """The stream row each output frame shows, int64 (n_out,).
+    """The stream row each output frame shows, int64 (n_out,) (``output_frame_count``).
 
     Parameters
     ----------
@@ -37,26 +53,21 @@ def output_rows(seq, fps=None) -> np.ndarray:
     fps : float or None, output frame rate (None: the stream's)
 
     Output frame ``k`` is at ``t0 + k / fps`` seconds; it shows the last row whose time is at or
-    before then. There are ``round((duration - t0) * fps)`` output frames.
+    before then.
     """
-    if len(seq) == 0:
-        raise FapkitError("the stream has no frames to render")
+    n_out = output_frame_count(seq, fps)
     fps_out = float(seq.fps if fps is None else fps)
-    if not fps_out > 0:
-        raise FapkitError(f"--fps must be positive, got {fps}")
     times = seq.times
     t0 = float(times[0])
-    n_out = max(1, int(round((seq.duration - t0) * fps_out)))
     t = t0 + np.arange(n_out) / fps_out
     # A small slack so that an output time equal to a frame time (up to rounding) shows it.
     rows = np.searchsorted(times, t + 1e-9 / fps_out, side="right") - 1
     return np.clip(rows, 0, len(seq) - 1)
 
 
-def _held_fields(seq, column, fields):
-    """For each row, the fields of the last row that sent FAP 1 or 2 (None before the first)."""
-    sent = np.where(seq.mask[:, column], np.arange(len(seq)), -1)
-    np.maximum.accumulate(sent, out=sent)
+def _held_fields(sent, fields):
+    """For each row, the fields of the last row that sent FAP 1 or 2 (None before the first);
+    ``sent`` is that FAP's column of ``FapSequence.last_sent_rows``."""
     return [None if s < 0 else fields[s] for s in sent]
 
 
@@ -73,7 +84,7 @@ def _marker_points(head, extra_points):
     tri = np.asarray(tri, dtype=np.int64).reshape(-1)
     bary = np.asarray(bary, dtype=np.float64).reshape(-1, 3)
     if len(tri) != len(bary):
-        raise FapkitError(f"extra_points: {len(tri)} triangle ids but {len(bary)} barycentric rows")
+        raise ArgumentError(f"extra_points: {len(tri)} triangle ids but {len(bary)} barycentric rows")
     return tri, bary, opts
 
 
@@ -112,6 +123,9 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     """
     from tqdm import tqdm
 
+    from .._jit import needs_compiling
+    from . import raster
+
     if head is None:
         head = default_head()
     rows = output_rows(seq, fps)
@@ -121,8 +135,6 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
         width, height = (int(s) for s in size)
         renderer = Renderer(width, height, view=view, supersample=supersample,
                             background=background, shading=shading)
-    if renderer.camera is None:
-        renderer.fit(head.vertices)
     markers = _marker_points(head, extra_points)
 
     t0 = float(seq.times[0])
@@ -138,11 +150,18 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
             source = AudioSource(audio, sample_rate, start_s=t0)
 
     held = seq.held().astype(np.float64)
-    visemes = _held_fields(seq, 0, seq.viseme)
-    expressions = _held_fields(seq, 1, seq.expression)
+    sent = seq.last_sent_rows()
+    visemes = _held_fields(sent[:, spec.fap("viseme").index], seq.viseme)
+    expressions = _held_fields(sent[:, spec.fap("expression").index], seq.expression)
     writer = open_writer(out_path, renderer.width, renderer.height, fps_out, audio=source,
                          background=background if background is not None else (1.0, 1.0, 1.0))
-    with writer, tqdm(total=len(rows), disable=not progress, unit="frame", desc="render") as bar:
+    # The first run compiles the rasterizer (numba, about 10 s, cached after): a rate measured
+    # over that pause would promise an ETA of many minutes, so the bar says what is going on and
+    # starts its clock at the first frame. (The deformation's one small loop compiles in about
+    # a second, and only for a stream that turns the jaw or the head: not worth a word.)
+    compiling = progress and needs_compiling(raster)
+    with writer, tqdm(total=len(rows), disable=not progress, unit="frame",
+                      desc="render: compiling (first run only)" if compiling else "render") as bar:
         last_row, image = -1, None
         for row in rows:
             if row != last_row:  # held frames are drawn once
@@ -155,9 +174,12 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                         kw["marker_color"] = opts["color"]
                     if "radius" in opts:
                         kw["marker_radius"] = opts["radius"]
-                image = renderer.draw(vertices, head.faces, getattr(head, "colors", None),
-                                      getattr(head, "uv", None), getattr(head, "texture", None), **kw)
+                image = renderer.draw_head(head, vertices, **kw)
                 last_row = row
             writer.write(image)
+            if compiling:
+                compiling = False
+                bar.set_description("render", refresh=False)
+                bar.reset()
             bar.update(1)
     return out_path

@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..errors import FaceModelError, FapkitError, FapkitWarning
+from ..errors import ArgumentError, DecodeError, FaceModelError, MarkerWarning
+from ..face import geometry
 
 #: Paper 3.1: connected regions smaller than five pixels are removed.
 MIN_REGION_PIXELS = 5
@@ -40,10 +41,6 @@ RING = 2
 # Status codes of a detection (per marker and frame).
 FOUND, LOST, MERGED, OUTLIER = 0, 1, 2, 3
 STATUS_NAMES = {FOUND: "found", LOST: "lost", MERGED: "merged", OUTLIER: "outlier"}
-
-
-class MarkerWarning(FapkitWarning):
-    """Marker detection tolerated something (thresholds far from the frame, blobs missing)."""
 
 
 # ---------------------------------------------------------------------------- pixel test
@@ -94,7 +91,7 @@ def auto_thresholds(image, n_markers=22, min_pixels=MIN_REGION_PIXELS):
     s = rgb.sum(axis=1)
     lit = s[s > 0]
     if lit.size == 0:
-        raise FapkitError("cannot choose marker thresholds: the frame is black")
+        raise ArgumentError("cannot choose marker thresholds: the frame is black")
     t2 = 0.25 * float(np.median(lit))
     bright = s > t2
     chroma = rgb[bright, 1] / s[bright]
@@ -376,7 +373,7 @@ def detect_in_windows(image, centers, half=DEFAULT_WINDOW, t1=DEFAULT_T1, t2=DEF
     """
     img = np.ascontiguousarray(np.asarray(image)[..., :3])
     if img.dtype != np.uint8:
-        raise FapkitError(f"frames must be uint8 RGB, got {img.dtype}")
+        raise ArgumentError(f"frames must be uint8 RGB, got {img.dtype}")
     c = np.ascontiguousarray(centers, dtype=np.float64)
     m = len(c)
     uv = np.empty((m, 2))
@@ -432,7 +429,7 @@ class MarkerLayout:
 
     def save(self, path) -> None:
         """Write the layout as JSON (atomically)."""
-        from ..io.registry import atomic_output
+        from .._files import atomic_output
         text = json.dumps(self.to_json(), indent=1) + "\n"
         with atomic_output(path, "w") as f:
             f.write(text)
@@ -447,18 +444,20 @@ def read_layout(path, head=None) -> MarkerLayout:
 
     Raises
     ------
-    FapkitError
+    DecodeError
         Naming the file and the marker, when an entry is malformed.
+    ArgumentError
+        When markers are given by position and no ``head`` is.
     """
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
-        from ..errors import DecodeError
         raise DecodeError(f"not JSON: {exc.msg}", source=str(path), line=exc.lineno) from None
     entries = data.get("markers") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not entries:
-        raise FapkitError(f"{path}: a marker layout is {{\"markers\": [{{\"name\", \"triangle\", \"bary\"}}, ...]}}")
+        raise DecodeError("a marker layout is {\"markers\": [{\"name\", \"triangle\", \"bary\"}, ...]}",
+                          source=str(path))
     names, tris, bary, points = [], [], [], {}
     for i, e in enumerate(entries):
         name = str(e.get("name", f"m{i}"))
@@ -466,7 +465,7 @@ def read_layout(path, head=None) -> MarkerLayout:
         if "position" in e:
             p = np.asarray(e["position"], np.float64)
             if p.shape != (3,):
-                raise FapkitError(f"{path}: marker {name}: position must be [x, y, z] in mm")
+                raise DecodeError(f"marker {name}: position must be [x, y, z] in mm", source=str(path))
             points[i] = p
             tris.append(-1)
             bary.append((1.0, 0.0, 0.0))
@@ -475,20 +474,20 @@ def read_layout(path, head=None) -> MarkerLayout:
             t = int(e["triangle"])
             w = np.asarray(e["bary"], np.float64)
         except (KeyError, TypeError, ValueError):
-            raise FapkitError(f"{path}: marker {name}: needs \"triangle\" (int) and \"bary\" (3 numbers) "
-                              "or \"position\"") from None
+            raise DecodeError(f"marker {name}: needs \"triangle\" (int) and \"bary\" (3 numbers) "
+                              "or \"position\"", source=str(path)) from None
         if w.shape != (3,) or not np.isfinite(w).all() or abs(w.sum() - 1) > 1e-3 or (w < -1e-3).any():
-            raise FapkitError(f"{path}: marker {name}: bary must be 3 non-negative numbers summing to 1, "
-                              f"got {e['bary']}")
+            raise DecodeError(f"marker {name}: bary must be 3 non-negative numbers summing to 1, "
+                              f"got {e['bary']}", source=str(path))
         tris.append(t)
         bary.append(tuple(w / w.sum()))
     if len(set(names)) != len(names):
-        raise FapkitError(f"{path}: marker names must be unique")
+        raise DecodeError("marker names must be unique", source=str(path))
     tris = np.asarray(tris, np.int64)
     bary = np.asarray(bary, np.float64)
     if points:
         if head is None:
-            raise FapkitError(f"{path}: markers given by position need a head to snap onto")
+            raise ArgumentError(f"{path}: markers given by position need a head to snap onto")
         idx = sorted(points)
         t, b = snap_to_surface(head, np.stack([points[i] for i in idx]))
         tris[idx], bary[idx] = t, b
@@ -513,19 +512,16 @@ def snap_to_surface(head, points, faces=None):
     triangles : ndarray, int64 (m,)
     bary : ndarray, float64 (m, 3)
     """
-    V = np.asarray(head.vertices, np.float64)
-    F = np.asarray(head.faces, np.int64)
+    vertices = np.asarray(head.vertices, np.float64)
     if faces is None:
         faces = skin_faces(head)
     faces = np.asarray(faces, np.int64)
-    a, b, c = V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]]
+    triangles = vertices[np.asarray(head.faces, np.int64)[faces]]
     tris, bars = [], []
     for p in np.asarray(points, np.float64):
-        q, w = _closest_on_triangles(p, a, b, c)
-        d = np.einsum("ij,ij->i", q - p, q - p)
-        j = int(np.argmin(d))
-        tris.append(int(faces[j]))
-        bars.append(w[j])
+        k, bary = geometry.nearest_triangle(triangles, p)
+        tris.append(int(faces[k]))
+        bars.append(bary)
     return np.asarray(tris, np.int64), np.asarray(bars, np.float64)
 
 
@@ -539,44 +535,6 @@ def skin_faces(head) -> np.ndarray:
     skin = np.zeros(len(head.vertices), bool)
     skin[np.asarray(parts["skin"], np.int64)] = True
     return np.flatnonzero(skin[F].all(axis=1))
-
-
-def _closest_on_triangles(p, a, b, c):
-    """Closest points on many triangles to one point p: (k, 3) points and (k, 3) barycentrics.
-
-    Projects p on each triangle's plane, clamps the barycentric coordinates to the triangle by
-    falling back to the three edges when outside.
-    """
-    ab, ac, ap = b - a, c - a, p - a
-    d00 = np.einsum("ij,ij->i", ab, ab)
-    d01 = np.einsum("ij,ij->i", ab, ac)
-    d11 = np.einsum("ij,ij->i", ac, ac)
-    d20 = np.einsum("ij,ij->i", ap, ab)
-    d21 = np.einsum("ij,ij->i", ap, ac)
-    den = d00 * d11 - d01 * d01
-    den = np.where(np.abs(den) < 1e-300, 1e-300, den)
-    v = (d11 * d20 - d01 * d21) / den
-    w = (d00 * d21 - d01 * d20) / den
-    u = 1 - v - w
-    bary = np.stack([u, v, w], axis=1)
-    inside = (bary >= 0).all(axis=1)
-    best_q = a + v[:, None] * ab + w[:, None] * ac
-    best_d = np.where(inside, np.einsum("ij,ij->i", best_q - p, best_q - p), np.inf)
-    best_w = bary.copy()
-    # edges: (a,b) -> (1-s, s, 0), (a,c) -> (1-s, 0, s), (b,c) -> (0, 1-s, s)
-    for e0, e1, i0, i1 in ((a, b, 0, 1), (a, c, 0, 2), (b, c, 1, 2)):
-        e = e1 - e0
-        s = np.clip(np.einsum("ij,ij->i", p - e0, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0, 1)
-        q = e0 + s[:, None] * e
-        d = np.einsum("ij,ij->i", q - p, q - p)
-        better = ~inside & (d < best_d)
-        best_d = np.where(better, d, best_d)
-        best_q[better] = q[better]
-        ww = np.zeros_like(bary)
-        ww[:, i0] = 1 - s
-        ww[:, i1] = s
-        best_w[better] = ww[better]
-    return best_q, best_w
 
 
 # The generic layout (like the paper's figure 4): 22 markers round the mouth, on the chin, the

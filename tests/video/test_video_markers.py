@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from video_synth import draw_discs
-from fapkit.errors import FapkitError
+from fapkit.errors import ArgumentError, DecodeError, FapkitWarning, MarkerWarning
 from fapkit.video import markers as mk
 
 
@@ -71,7 +71,8 @@ def test_auto_thresholds_separate_markers_from_skin():
 
 def test_auto_thresholds_warn_without_green():
     img = np.full((50, 50, 3), (200, 150, 120), np.uint8)
-    with pytest.warns(mk.MarkerWarning, match="no clearly green"):
+    assert mk.MarkerWarning is MarkerWarning and issubclass(MarkerWarning, FapkitWarning)
+    with pytest.warns(MarkerWarning, match="no clearly green"):
         assert mk.auto_thresholds(img) == (mk.DEFAULT_T1, mk.DEFAULT_T2)
 
 
@@ -83,19 +84,42 @@ def test_layout_file_round_trip_and_errors(tmp_path):
     assert back.names == ["a", "b"] and back.triangles.tolist() == [3, 7]
     assert np.allclose(back.bary, layout.bary)
     p.write_text(json.dumps({"markers": [{"name": "a", "triangle": 1, "bary": [0.5, 0.6, 0.1]}]}))
-    with pytest.raises(FapkitError, match="marker a: bary must be 3 non-negative numbers summing to 1"):
+    with pytest.raises(DecodeError, match="marker a: bary must be 3 non-negative numbers summing to 1"):
         mk.read_layout(p)
     p.write_text("{nope")
-    with pytest.raises(FapkitError, match="l.json, line 1: not JSON"):
+    with pytest.raises(DecodeError, match="l.json, line 1: not JSON"):
+        mk.read_layout(p)
+    for markers, message in (
+            ([], "l.json: a marker layout is"),
+            ([{"name": "a", "position": [1, 2]}], r"l.json: marker a: position must be \[x, y, z\] in mm"),
+            ([{"name": "a", "triangle": "x", "bary": [1, 0, 0]}], 'l.json: marker a: needs "triangle"'),
+            ([{"name": "a", "triangle": 1, "bary": [1, 0, 0]}] * 2, "l.json: marker names must be unique")):
+        p.write_text(json.dumps({"markers": markers}))
+        with pytest.raises(DecodeError, match=message):
+            mk.read_layout(p)
+    p.write_text(json.dumps({"markers": [{"name": "a", "position": [1, 2, 3]}]}))
+    with pytest.raises(ArgumentError, match="l.json: markers given by position need a head to snap onto"):
         mk.read_layout(p)
 
 
-def test_closest_point_on_triangles():
-    a = np.array([[0.0, 0, 0]]); b = np.array([[1.0, 0, 0]]); c = np.array([[0.0, 1, 0]])
-    q, w = mk._closest_on_triangles(np.array([0.2, 0.3, 5.0]), a, b, c)
-    assert np.allclose(q, [[0.2, 0.3, 0]]) and np.allclose(w, [[0.5, 0.2, 0.3]])
-    q, w = mk._closest_on_triangles(np.array([2.0, -1.0, 0.0]), a, b, c)   # beyond corner b
-    assert np.allclose(q, [[1, 0, 0]]) and np.allclose(w, [[0, 1, 0]])
+def test_bad_frames_are_argument_errors():
+    with pytest.raises(ArgumentError, match="cannot choose marker thresholds: the frame is black"):
+        mk.auto_thresholds(np.zeros((8, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match="frames must be uint8 RGB, got float64"):
+        mk.detect_in_windows(np.zeros((8, 8, 3)), np.zeros((1, 2)))
+
+
+def test_snap_to_surface_finds_the_triangle_under_a_point():
+    # (the closest-point arithmetic itself is tested in tests/face/test_face_geometry.py)
+    class Sheet:   # two triangles of the unit square, z = 0, and one far away
+        vertices = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [9, 9, 9], [9, 8, 9], [8, 9, 9]])
+        faces = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6]])
+        parts = {}
+    tri, bary = mk.snap_to_surface(Sheet, np.array([[0.8, 0.1, 2.0], [0.1, 0.8, -1.0], [2.0, 0.5, 0.0]]))
+    assert tri.tolist() == [0, 1, 0]
+    assert np.allclose(bary, [[0.2, 0.7, 0.1], [0.2, 0.1, 0.7], [0.0, 0.5, 0.5]])
+    tri, _ = mk.snap_to_surface(Sheet, np.array([[0.8, 0.1, 2.0]]), faces=[1, 2])
+    assert tri.tolist() == [1]
 
 
 def test_centre_of_gravity_next_to_a_dark_region():

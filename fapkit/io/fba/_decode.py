@@ -9,10 +9,10 @@ import warnings
 
 import numpy as np
 
+from ..._files import open_source, source_name
 from ...errors import DecodeError, FormatWarning, TruncatedStreamError
 from ...stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
 from .. import _arith
-from ..registry import open_source, source_name
 from ._plan import (DEFAULT_I_MAX, DEFAULT_I_MIN, DEFAULT_P_MAX, DEFAULT_P_MIN, EXPRESSION_CODED,
                     HL_RAW, NUM_FAPS, VISEME_CODED, Period)
 from ._syntax import (CODING, DEFAULT_FPS, END_CODE, FAP_QUANT, FRAME_RATE, MAX_TIME_CODE_HOURS,

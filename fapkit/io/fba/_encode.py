@@ -11,10 +11,10 @@ import warnings
 import numpy as np
 
 from ... import spec
+from ..._files import OutputWriter, atomic_output
 from ...errors import EncodeError, FapRangeError, FormatWarning, RangeWarning
 from ...stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
 from .. import _arith
-from ..registry import OutputWriter, atomic_output
 from . import _plan
 from ._plan import (EXPRESSION_CODED, FIRST_LOW_COLUMN, HL_RAW, NUM_FAPS, VISEME_CODED, Period,
                     quantise)
