@@ -373,8 +373,8 @@ def test_streaming_encoder_and_decoder():
     seq = random_sequence(rng, 120, 2)
     buf = io.BytesIO()
     with fba.FbaEncoder(buf, seq.fps, fap_quant=2, buffer_frames=50) as enc:
-        for fr in seq:
-            enc.write_frame(fr)
+        for a in range(0, len(seq), 7):
+            enc.write(seq[a:a + 7])
     data = buf.getvalue()
     dec = fba.FbaDecoder(Trickle(data))
     frames = list(dec)
@@ -384,6 +384,70 @@ def test_streaming_encoder_and_decoder():
     assert got == fba.decode_fba(data)
     assert isinstance(frames[0], FapFrame)
 
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 32 - 1), st.integers(1, 40), st.lists(st.integers(1, 30), min_size=1))
+def test_streaming_blocks_do_not_depend_on_the_chunks(seed, block, sizes):
+    # Every buffer_frames frames start an I-plane however the frames arrive: the bytes equal
+    # those of the whole sequence cut into blocks.
+    seq = random_sequence(np.random.default_rng(seed), 60, 3, mask_changes=False, full_range=False)
+    whole = io.BytesIO()
+    with fba.FbaEncoder(whole, seq.fps, fap_quant=3, buffer_frames=block) as enc:
+        for a in range(0, len(seq), block):
+            enc.write_sequence(seq[a:a + block])
+    chunked = io.BytesIO()
+    with fba.FbaEncoder(chunked, seq.fps, fap_quant=3, buffer_frames=block) as enc:
+        a, k = 0, 0
+        while a < len(seq):
+            n = sizes[k % len(sizes)]
+            enc.write(seq[a:a + n])
+            a, k = a + n, k + 1
+    assert chunked.getvalue() == whole.getvalue()
+
+
+def test_streaming_encoder_writes_a_path_atomically(tmp_path):
+    seq = fixture_seq()
+    out = tmp_path / "s.fba"
+    out.write_bytes(b"old")
+    with fba.FbaEncoder(out, 25, "ignored") as enc:
+        enc.write(seq[:1])
+        assert out.read_bytes() == b"old"            # nothing at the path before close
+        enc.write(seq[1:])
+    assert out.read_bytes() == fba.encode_fba(seq)
+    with pytest.raises(RuntimeError):
+        with fba.FbaEncoder(out, 25) as enc:
+            enc.write(seq)
+            raise RuntimeError("producer failed")
+    enc2 = fba.FbaEncoder(out, 25)
+    enc2.write(seq)
+    enc2.abort()
+    assert out.read_bytes() == fba.encode_fba(seq)   # left as it was
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.fba"]   # no temporary files
+    with pytest.raises(EncodeError, match="write after close"):
+        enc2.write(seq)
+
+
+def test_streaming_encoder_refuses_bad_options_before_any_file(tmp_path):
+    out = tmp_path / "x.fba"
+    for kw in (dict(fap_quant=40), dict(rdo=-1), dict(bounds="loose")):
+        with pytest.raises(EncodeError):
+            fba.FbaEncoder(out, 25, **kw)
+    with pytest.raises(EncodeError, match="frame rate"):
+        fba.FbaEncoder(out, 0.3)
+    assert not any(tmp_path.iterdir())
+
+
+def test_registry_open_writer_is_the_encoder(tmp_path):
+    from fapkit.io import registry
+    seq = fixture_seq()
+    out = tmp_path / "r.fba"
+    with registry.open_writer(out, 25, "name", fap_quant=2) as w:
+        assert isinstance(w, fba.FbaEncoder)
+        w.write(seq)
+    assert out.read_bytes() == fba.encode_fba(seq, fap_quant=2)
+    with pytest.raises(EncodeError, match=r"r2\.fba: fap_quant must be an integer"):
+        registry.open_writer(tmp_path / "r2.fba", 25, fap_quant=99)
 
 def test_streaming_decoder_memory_is_bounded(monkeypatch):
     # A smaller window and chunk than the defaults (256 KiB, 64 KiB) keep the test quick.
@@ -755,8 +819,8 @@ def test_rdo_streaming_encoder_and_bitrate():
                       seq.viseme, seq.expression)
     buf = io.BytesIO()
     with fba.FbaEncoder(buf, seq.fps, fap_quant=4, buffer_frames=30, rdo=0.2) as enc:
-        for fr in seq:
-            enc.write_frame(fr)
+        for a in range(0, len(seq), 13):
+            enc.write(seq[a:a + 13])
     got = fba.decode_fba(buf.getvalue())
     # every block of 30 frames starts with an I-plane, so it is coded as a sequence of its own
     assert got == FapSequence.concatenate(

@@ -13,7 +13,8 @@ Public API
 ----------
 ``encode_fba(seq, ...) -> bytes`` and ``decode_fba(data) -> FapSequence`` for bytes;
 ``write_fba`` / ``read_fba`` for paths and file objects (also ``fapkit.write(seq, "x.fba")``);
-``FbaEncoder`` (streaming encoder, ``write_frame`` / ``close``) and ``FbaDecoder`` /
+``FbaEncoder`` (streaming encoder, ``write(chunk)`` / ``close`` / ``abort``; the format's
+``open_writer``) and ``FbaDecoder`` /
 ``iter_fba_frames`` (streaming decoder, one frame per plane, constant memory);
 ``reconstruct(seq, fap_quant)`` (what a decoder will reconstruct); ``stream_info(path)``.
 """
@@ -47,4 +48,5 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("fba", (".fba",), _sniff, _reader, _writer,
-                       "MPEG-4 FBA bitstream (predictive FAP coding)", inspect=_inspect))
+                       "MPEG-4 FBA bitstream (predictive FAP coding)", inspect=_inspect,
+                       open_writer=FbaEncoder))

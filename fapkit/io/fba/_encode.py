@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 
 from ... import spec
-from ..._files import OutputWriter, atomic_output
+from ..._files import OutputWriter, atomic_output, open_output
 from ...errors import EncodeError, FapRangeError, FormatWarning, RangeWarning
-from ...stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
+from ...stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapSequence
 from .. import _arith
 from . import _plan
 from ._plan import (EXPRESSION_CODED, FIRST_LOW_COLUMN, HL_RAW, NUM_FAPS, VISEME_CODED, Period,
@@ -62,18 +62,24 @@ def _write_start_code(w: _arith.BitWriter, code: int) -> None:
 
 
 class FbaEncoder(OutputWriter):
-    """Streaming FBA encoder: ``write_frame`` frames, then ``close``.
+    """Streaming FBA encoder: ``write`` chunks (short FapSequences), then ``close``.
 
-    Frames are buffered in blocks of ``buffer_frames`` (so memory stays bounded); each block
-    is planned and written at once, starting with an I-plane (the tight bounds of an I-plane
-    come from the frames it governs, so the encoder needs to see them first).
+    Frames are gathered in blocks of ``buffer_frames`` (so memory stays bounded), whatever the
+    sizes of the chunks; each block is planned and written at once, starting with an I-plane
+    (the tight bounds of an I-plane come from the frames it governs, so the encoder needs to
+    see them first). A path is written atomically (``fapkit._files.open_output``): the file
+    appears only when ``close`` succeeds; ``abort`` (or an exception inside a ``with`` block)
+    leaves nothing behind. This is the format's ``open_writer``
+    (``fapkit.io.registry.open_writer``), with the constructor shape of ``FapTextWriter``.
 
     Parameters
     ----------
-    fileobj : binary file object
+    path_or_file : str, os.PathLike or binary file object
         Where the bytes go (written block by block).
     fps : float
         Frame rate; must be a multiple of 1/16 fps, optionally times 1000/1001.
+    name : str or None
+        Not used: the bitstream has no name field (accepted for the registry's writer shape).
     fap_quant : int, 0..31
         Quantiser scale (0 = lossless: values are sent as FAPU integers within +-1860).
     i_interval : int or None
@@ -87,17 +93,31 @@ class FbaEncoder(OutputWriter):
     gaps : "skip" or "hold"
         Frame-number gaps as skip_frames, or (baseline) filled with held frames.
     buffer_frames : int
-        Frames per block.
+        Frames per block (9000: 5 minutes at 30 fps, a few MB of arrays, a few I-planes an
+        hour).
     rdo : float >= 0 or None
         Rate-distortion-optimised quantisation of the low-level P-plane residuals
         (spec/fba-bitstream.md D15): each residual may be one step nearer zero than the
         plain quantiser's when that lowers ``error^2 + rdo * qstep^2 * bits``; the error then
         stays within 1.5 steps. None (default): the plain quantiser. Needs fap_quant >= 1.
+
+    Raises
+    ------
+    EncodeError
+        Options or a frame rate the bitstream cannot carry, before any file exists; frames
+        it cannot carry (``FapRangeError`` for values), when their block is encoded; a write
+        after ``close``.
+
+    Examples
+    --------
+    >>> with FbaEncoder("out.fba", 30, fap_quant=4) as enc:   # doctest: +SKIP
+    ...     for chunk in chunks:
+    ...         enc.write(chunk)
     """
 
-    def __init__(self, fileobj, fps, fap_quant=1, i_interval=None, time_code=False,
-                 suggested_gender=0, bounds="tight", gaps="skip", buffer_frames=1500,
-                 keep_reconstruction=False, rdo=None):
+    def __init__(self, path_or_file, fps, name=None, *, fap_quant=1, i_interval=None,
+                 time_code=False, suggested_gender=0, bounds="tight", gaps="skip",
+                 buffer_frames=9000, keep_reconstruction=False, rdo=None):
         if fap_quant is None:
             fap_quant = 1
         if isinstance(fap_quant, bool) or not isinstance(fap_quant, (int, np.integer)) \
@@ -119,7 +139,6 @@ class FbaEncoder(OutputWriter):
             if fap_quant == 0:
                 raise EncodeError("rdo trades error for bits, but fap_quant 0 is lossless: "
                                   "use fap_quant >= 1 with rdo")
-        self._f = fileobj
         self.fap_quant = int(fap_quant)
         self.i_interval = int(i_interval) if i_interval is not None else None
         self.time_code = bool(time_code)
@@ -140,7 +159,8 @@ class FbaEncoder(OutputWriter):
         self._hl_layout = Period(self.fap_quant, np.zeros(NUM_FAPS, bool), zeros, zeros, zeros, zeros)
         self._w = _arith.BitWriter()
         self._w.write(OBJECT_START_CODE, START_CODE_BITS)
-        self._buf = []
+        self._pending = []          # (frame_numbers, mask, values, viseme, expression) arrays
+        self._n_pending = 0
         self._last_fn = None
         self._last_row = None
         self._closed = False
@@ -150,53 +170,82 @@ class FbaEncoder(OutputWriter):
         self.stats = dict(i_planes=0, p_planes=0, i_header_bits=0, i_bounds_bits=0,
                           i_segment_bits=0, p_header_bits=0, p_segment_bits=0, start_code_bits=0,
                           p_symbols=0, p_entropy_bits=0.0, total_bits=0)
+        # Last: nothing is created before the arguments are known to be good.
+        self._out = open_output(path_or_file)
+        self._f = self._out.file
 
     # ---------------------------------------------------------------- public
-    def write_frame(self, frame: FapFrame) -> None:
-        """Queue one frame (``FapFrame``; values FAPU int, mask (68,) bool)."""
-        if self._closed:
-            raise EncodeError("write_frame after close")
-        self._buf.append(frame)
-        if len(self._buf) >= self.buffer_frames:
-            self._flush_frames()
+    def write(self, chunk: FapSequence) -> None:
+        """Append all frames of a chunk, a FapSequence (values int (n, 68) FAPU, mask (n, 68)
+        bool; its rate and name are not used: the encoder's are). Frame numbers continue
+        those already written."""
+        self._check_open()
+        self._pending.append(tuple(np.array(a) for a in (chunk.frame_numbers, chunk.mask,
+                                                          chunk.values, chunk.viseme,
+                                                          chunk.expression)))
+        self._n_pending += len(chunk)
+        if self._n_pending >= self.buffer_frames:
+            self._encode_pending(whole_blocks_only=True)
 
     def write_sequence(self, seq: FapSequence) -> None:
-        """Encode a whole sequence (its frames after any already written)."""
-        self._flush_frames()
-        step = self.buffer_frames
-        for a in range(0, len(seq), step):
-            b = min(a + step, len(seq))
-            self._encode_block(seq.frame_numbers[a:b], seq.mask[a:b], seq.values[a:b],
-                               seq.viseme[a:b], seq.expression[a:b])
+        """Encode the frames written so far and then ``seq``, now: ``seq`` starts a block
+        (an I-plane). For callers that place I-planes themselves (tools/bench_codec.py)."""
+        self._check_open()
+        self._encode_pending()
+        self._encode_arrays(seq.frame_numbers, seq.mask, seq.values, seq.viseme, seq.expression)
 
     def close(self) -> None:
-        """Flush, write the end code and hand the last bytes to the file."""
+        """Encode what is pending, write the end code and finish the output (a path appears
+        now)."""
         if self._closed:
             return
-        self._flush_frames()
-        if self.stats["i_planes"] == 0 and self.fps != DEFAULT_FPS:
-            # The frame rate lives in I-plane headers; with no planes a decoder reads 25 fps
-            # (spec/fba-bitstream.md D2). Say so rather than lose the rate silently.
-            warnings.warn(f"the stream has no frames, so the bitstream carries no frame rate: "
-                          f"{self.fps:g} fps is lost and a decoder assumes {DEFAULT_FPS:g}",
-                          FormatWarning, stacklevel=2)
-        w = self._w
-        _write_start_code(w, END_CODE)
-        self.stats["total_bits"] = w.base + w.pos
-        self._f.write(w.take_bytes())
+        try:
+            self._encode_pending()
+            if self.stats["i_planes"] == 0 and self.fps != DEFAULT_FPS:
+                # The frame rate lives in I-plane headers; with no planes a decoder reads 25 fps
+                # (spec/fba-bitstream.md D2). Say so rather than lose the rate silently.
+                warnings.warn(f"the stream has no frames, so the bitstream carries no frame rate: "
+                              f"{self.fps:g} fps is lost and a decoder assumes {DEFAULT_FPS:g}",
+                              FormatWarning, stacklevel=2)
+            w = self._w
+            _write_start_code(w, END_CODE)
+            self.stats["total_bits"] = w.base + w.pos
+            self._f.write(w.take_bytes())
+        except BaseException:
+            self._closed = True
+            self._out.discard()
+            raise
         self._closed = True
+        self._out.commit()
+
+    def abort(self) -> None:
+        """Give up: nothing is finished (a path is left as it was)."""
+        self._closed = True
+        self._pending = []
+        self._out.discard()
 
     # ---------------------------------------------------------------- blocks
-    def _flush_frames(self):
-        if not self._buf:
+    def _check_open(self) -> None:
+        if self._closed:
+            raise EncodeError("FbaEncoder: write after close")
+
+    def _encode_pending(self, whole_blocks_only=False) -> None:
+        """Encode the pending frames in blocks of ``buffer_frames``; with
+        ``whole_blocks_only`` keep a last partial block pending."""
+        if not self._pending:
             return
-        frames = self._buf
-        self._buf = []
-        self._encode_block(np.array([f.frame_number for f in frames], np.int64),
-                           np.stack([np.asarray(f.mask, bool) for f in frames]),
-                           np.stack([np.asarray(f.values) for f in frames]),
-                           np.stack([np.asarray(f.viseme) for f in frames]),
-                           np.stack([np.asarray(f.expression) for f in frames]))
+        arrays = [np.concatenate(a) for a in zip(*self._pending)]
+        n = len(arrays[0])
+        upto = n - n % self.buffer_frames if whole_blocks_only else n
+        self._pending = [tuple(a[upto:] for a in arrays)] if upto < n else []
+        self._n_pending = n - upto
+        self._encode_arrays(*(a[:upto] for a in arrays))
+
+    def _encode_arrays(self, fn, mask, vals, vis, exp) -> None:
+        step = self.buffer_frames
+        for a in range(0, len(fn), step):
+            b = min(a + step, len(fn))
+            self._encode_block(fn[a:b], mask[a:b], vals[a:b], vis[a:b], exp[a:b])
 
     def _check_block(self, fn, mask, vals, vis, exp):
         n = len(fn)
