@@ -11,6 +11,10 @@ class FapkitError(Exception):
     """Root of all fapkit errors."""
 
 
+class ArgumentError(FapkitError, ValueError):
+    """bad argument value"""
+
+
 class DecodeError(FapkitError, ValueError):
     """Input bytes or text that do not follow the format.
 
@@ -104,3 +108,7 @@ class TranscriptError(FapkitError, ValueError):
 
 class AlignmentWarning(FapkitWarning):
     """A transcript did not fit a stretch of the audio; phone recognition was used there."""
+
+
+class MarkerWarning(FapkitWarning):
+    """Marker detection tolerated something (thresholds far from the frame, blobs missing)."""

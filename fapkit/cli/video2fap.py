@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 from ._common import check_outputs, number, positive
 
 #: Names the debug video may have: containers that take the H.264 stream it writes.
@@ -70,7 +70,7 @@ def run(args) -> int:
     # Before the tracking, which takes a while: an output it could not write fails now.
     fio.registry.format_for_output(args.output)
     if args.debug_video and Path(args.debug_video).suffix.lower() not in DEBUG_VIDEO_EXTENSIONS:
-        raise FapkitError(f"{args.debug_video}: the debug video is H.264 in an MP4 container; name "
+        raise ArgumentError(f"{args.debug_video}: the debug video is H.264 in an MP4 container; name "
                           f"it {' or '.join(DEBUG_VIDEO_EXTENSIONS)}")
     check_outputs(args.output, side, args.debug_video)
     layout = None
@@ -89,6 +89,7 @@ def run(args) -> int:
     fio.write(seq, args.output)
     diag.write_csv(side)
     if args.debug_video:
+        from ..video.io import write_debug_video
         write_debug_video(args.input, diag, args.debug_video)
     if not args.quiet:
         s = diag.summary()
@@ -96,28 +97,3 @@ def run(args) -> int:
               f"per frame (max {s['max_iterations']}), residual {s['mean_residual_px']:.2f} px, "
               f"{s['frames_with_lost_markers']} frames with lost markers; side file {side}")
     return 0
-
-
-def write_debug_video(source, diag, path) -> None:
-    """Re-read ``source`` and write it with the detected and re-projected markers drawn."""
-    from ..video import io as vio
-    frames, meta = vio.open_frames(source)
-    writer = None
-    try:
-        for i, img in enumerate(frames):
-            if i >= len(diag.iterations):
-                break
-            out = vio.draw_markers(img, diag.detected[i], diag.projected[i], diag.status[i])
-            if writer is None:
-                h, w = out.shape[:2]
-                writer = vio.VideoWriter(path, diag.fps, w + (w % 2), h + (h % 2))
-            if out.shape[0] % 2 or out.shape[1] % 2:  # H.264 wants even sizes
-                import numpy as np
-                out = np.pad(out, ((0, out.shape[0] % 2), (0, out.shape[1] % 2), (0, 0)))
-            writer.write(out)
-    except BaseException:
-        if writer is not None:
-            writer.abort()
-        raise
-    if writer is not None:
-        writer.close()

@@ -25,7 +25,8 @@ import numpy as np
 from .. import spec
 from ..errors import DecodeError, FaceModelError, FormatWarning, SpecLookupError
 from ..fapu import DISTANCE_FAPUS, FapuValues
-from .registry import atomic_output, open_source, register_not_a_stream, source_name
+from .._files import atomic_output, open_source, source_name
+from .registry import register_not_a_stream
 
 #: First word of fapkit's own feature-point file, followed by the format version.
 MAGIC = "fapkit-feature-points"
@@ -128,7 +129,7 @@ class FeaturePointSet:
 
     def names(self) -> list:
         """Feature points that have coordinates or a vertex index, in the standard's order."""
-        return sorted(set(self.points) | set(self.vertex_indices), key=_fp_key)
+        return sorted(set(self.points) | set(self.vertex_indices), key=spec.feature_point_key)
 
     def as_array(self, names=None) -> np.ndarray:
         """Coordinates of ``names`` (default: all points with coordinates), float64 (k, 3),
@@ -137,13 +138,8 @@ class FeaturePointSet:
         return np.array([self.points[n] for n in names], dtype=np.float64).reshape(-1, 3)
 
 
-def _fp_key(name: str) -> tuple:
-    g, _, n = name.partition(".")
-    return (int(g), int(n)) if g.isdigit() and n.isdigit() else (10 ** 6, 0)
-
-
 def _sorted(d: dict) -> dict:
-    return {k: d[k] for k in sorted(d, key=_fp_key)}
+    return {k: d[k] for k in sorted(d, key=spec.feature_point_key)}
 
 
 def _fapu_needed() -> set:
@@ -503,8 +499,6 @@ def _sniff_points(head: bytes) -> bool:
 
 # Reading one of these as a FAP stream says what it is and where it belongs (registry).
 register_not_a_stream(_sniff_xface, "this is an Xface .fdp face definition (the feature points of "
-                      "a face), not a FAP stream; it is used as the face: validate --face, render "
-                      "--face-points")
+                      "a face), not a FAP stream; it is used as the face", kind="face")
 register_not_a_stream(_sniff_points, "this is a fapkit feature-point file (the feature points of a "
-                      "face), not a FAP stream; it is used as the face: validate --face, render "
-                      "--face-points")
+                      "face), not a FAP stream; it is used as the face", kind="face")

@@ -1,25 +1,19 @@
 """The format registry: reader/writer pairs, chosen by content first, then by extension.
 
 Readers and writers take a path or a file object (binary), as mido's ``MidiFile(file=)`` does.
-Writes to a path go to a temporary file in the same folder that is renamed into place, so a
-failed write never leaves a half-written file behind.
+Writes to a path are atomic (``fapkit._files``, where the file plumbing lives).
 """
 from __future__ import annotations
 
-import contextlib
-import errno
 import importlib
-import io
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from .._files import OutputWriter, atomic_output, check_output, open_source, peek, source_name
 from ..errors import EncodeError, UnknownFormatError
-
-#: How many leading bytes a sniffer sees.
-SNIFF_BYTES = 4096
+from ..stream import FapSequence
 
 
 @dataclass(frozen=True)
@@ -35,6 +29,11 @@ class Format:
     inspect : optional callable(fileobj, *, source: str) -> (FapSequence, dict): read, and also
         describe how the stream is encoded (``fapkit info``), in one pass over the input (which
         may be a pipe that cannot be read twice)
+    open_writer : optional callable(path_or_file, fps, name=None, **opts) -> a streaming writer
+        with ``write(chunk)`` (a short FapSequence, frames after those already written),
+        ``close()`` (finish; a path appears only now) and ``abort()`` (nothing left behind), also
+        a context manager; ``opts`` are the format's writer options. A path is written
+        atomically. Without one, ``open_writer`` gathers the chunks and calls ``writer`` at the end.
     """
 
     name: str
@@ -44,6 +43,7 @@ class Format:
     writer: Callable
     description: str = ""
     inspect: Callable | None = None
+    open_writer: Callable | None = None
 
 
 _FORMATS: dict = {}
@@ -59,10 +59,12 @@ def register_format(fmt: Format) -> None:
     _FORMATS[fmt.name] = fmt
 
 
-def register_not_a_stream(sniff: Callable, what: str) -> None:
+def register_not_a_stream(sniff: Callable, what: str, kind: str | None = None) -> None:
     """Name a kind of file that is not a FAP stream. ``sniff(head: bytes) -> bool`` as for a
-    Format; ``what`` completes "FILE: ..." in the error ``detect_format`` raises for it."""
-    _NOT_STREAMS.append((sniff, what))
+    Format; ``what`` completes "FILE: ..." in the error ``detect_format`` raises for it; ``kind``
+    (e.g. ``"face"``) is set as that error's ``file_kind``, so that a caller can say where such
+    a file belongs in its own terms (the command line names its options)."""
+    _NOT_STREAMS.append((sniff, what, kind))
 
 
 def _media_kind(head: bytes):
@@ -83,14 +85,21 @@ register_not_a_stream(lambda head: _media_kind(head) is not None, "")
 def formats() -> tuple:
     """The registered formats: the built-in ones in the order of ``_BUILTIN`` (whichever module
     happened to be imported first), then the others in the order they were registered."""
-    _load_builtin()
-    rank = {m: i for i, m in enumerate(_BUILTIN)}
-    return tuple(sorted(_FORMATS.values(),
-                        key=lambda f: rank.get(getattr(f.reader, "__module__", ""), len(rank))))
+    return tuple(_formats_in_order())
+
+
+def _formats_in_order():
+    """``formats()`` one at a time, importing each built-in codec only when the iteration
+    reaches it: a text stream is recognised without loading the bitstream codec (and numba)."""
+    for module in _BUILTIN:
+        importlib.import_module(module)
+        yield from [f for f in _FORMATS.values() if getattr(f.reader, "__module__", "") == module]
+    yield from [f for f in _FORMATS.values() if getattr(f.reader, "__module__", "") not in _BUILTIN]
 
 
 def get_format(name: str) -> Format:
-    _load_builtin()
+    if name not in _FORMATS:
+        _load_builtin()
     try:
         return _FORMATS[name]
     except KeyError:
@@ -101,37 +110,26 @@ def _load_builtin() -> None:
     # The built-in codecs register themselves on import; importing here (not at module load)
     # keeps the registry free of import cycles.
     for module in _BUILTIN:
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:  # a codec that fails to import for another reason is a bug
-                raise
-
-
-def source_name(path_or_file) -> str:
-    """The name to use in messages for a path, bytes or file object."""
-    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
-        return "<bytes>"
-    if isinstance(path_or_file, (str, os.PathLike)):
-        return str(path_or_file)
-    return str(getattr(path_or_file, "name", "<stream>"))
+        importlib.import_module(module)
 
 
 def detect_format(head: bytes, name: str = "") -> Format:
     """The format of some leading bytes: by content, then by the extension of ``name``."""
-    known_formats = formats()
-    for fmt in known_formats:
+    for fmt in _formats_in_order():
         if fmt.sniff(head):
             return fmt
+    known_formats = formats()
     ext = Path(name).suffix.lower()
     for fmt in known_formats:
         if ext in fmt.extensions:
             return fmt
     known = ", ".join(f"{f.name} ({'/'.join(f.extensions)})" for f in known_formats)
-    for sniff, what in _NOT_STREAMS:
+    for sniff, what, kind in _NOT_STREAMS:
         if sniff(head):
             what = what or f"this is {_media_kind(head)}, not a FAP stream"
-            raise UnknownFormatError(f"{name or '<stream>'}: {what} (FAP stream formats: {known})")
+            exc = UnknownFormatError(f"{name or '<stream>'}: {what} (FAP stream formats: {known})")
+            exc.file_kind = kind
+            raise exc
     if not head:
         raise UnknownFormatError(f"{name or '<stream>'}: the file is empty, expected a FAP stream "
                                  f"({known})")
@@ -143,7 +141,7 @@ def format_for_output(name: str, format: str | None = None) -> Format:
     if format:
         return get_format(format)
     ext = Path(name).suffix.lower()
-    for fmt in formats():
+    for fmt in _formats_in_order():
         if ext in fmt.extensions:
             return fmt
     raise UnknownFormatError(f"{name}: cannot tell the output format from the extension {ext!r}; "
@@ -151,117 +149,19 @@ def format_for_output(name: str, format: str | None = None) -> Format:
                              "or name the format explicitly")
 
 
-@contextlib.contextmanager
-def open_source(path_or_file):
-    """Yield a binary file object for a path, bytes, or an open file (text or binary)."""
-    if isinstance(path_or_file, (bytes, bytearray, memoryview)):
-        yield io.BytesIO(bytes(path_or_file))
-    elif isinstance(path_or_file, (str, os.PathLike)):
-        with open(path_or_file, "rb") as f:
-            yield f
-    elif isinstance(path_or_file, io.TextIOBase):
-        yield io.BytesIO(path_or_file.read().encode("utf-8"))
-    else:
-        yield path_or_file
-
-
-def peek(f, n: int = SNIFF_BYTES) -> tuple:
-    """Read the first ``n`` bytes and give back ``(head, f)`` where ``f`` still starts at 0."""
-    if f.seekable():
-        pos = f.tell()
-        head = f.read(n)
-        f.seek(pos)
-        return head, f
-    head = f.read(n)
-    return head, _Prepend(head, f)
-
-
-class _Prepend(io.RawIOBase):
-    """A non-seekable stream with some already-read bytes put back in front."""
-
-    def __init__(self, head: bytes, rest):
-        self._head, self._rest = head, rest
-
-    def readable(self):
-        return True
-
-    def readinto(self, b):
-        if self._head:
-            n = min(len(b), len(self._head))
-            b[:n], self._head = self._head[:n], self._head[n:]
-            return n
-        data = self._rest.read(len(b))
-        b[:len(data)] = data
-        return len(data)
-
-
-def check_output(path) -> None:
-    """Raise the ``OSError`` a write to ``path`` would meet, before any work is done: the
-    path is a folder, or its folder does not exist or is not a folder. The error names
-    ``path`` (``exc.filename``), so a command can report it before spending time on output
-    that could not be written."""
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name to write", str(path))
-    parent = path.parent
-    if not parent.exists():
-        raise FileNotFoundError(errno.ENOENT, f"cannot write: the folder {str(parent)!r} does not "
-                                "exist", str(path))
-    if not parent.is_dir():
-        raise NotADirectoryError(errno.ENOTDIR, f"cannot write: {str(parent)!r} is not a folder",
-                                 str(path))
-
-
-#: errno values of a failed write (rather than of something the block was reading).
-_WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EIO,
-                 getattr(errno, "EDQUOT", errno.ENOSPC)}
-
-
-@contextlib.contextmanager
-def atomic_output(path_or_file, mode: str = "wb"):
-    """Yield a file to write to. For a path: a temporary file in the same folder, renamed into
-    place only when the block ends without an exception (otherwise removed)."""
-    if not isinstance(path_or_file, (str, os.PathLike)):
-        if isinstance(path_or_file, io.TextIOBase) and "b" in mode:
-            buf = io.BytesIO()
-            yield buf
-            path_or_file.write(buf.getvalue().decode("utf-8"))
-        else:
-            yield path_or_file
-        return
-    path = Path(path_or_file)
-    check_output(path)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    except OSError as exc:
-        # Name the file asked for, not the temporary file nobody asked for.
-        raise type(exc)(exc.errno, f"cannot create a file in {str(path.parent)!r}: "
-                        f"{(exc.strerror or '').lower()}", str(path)) from None
-    # mkstemp makes the file private (0600); give it the permissions an ordinary open() would.
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)
-    try:
-        with os.fdopen(fd, mode) as f:
-            yield f
-        os.replace(tmp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        if exc.filename is None and exc.errno in _WRITE_ERRNOS:
-            # A full disk says only "No space left on device": say which file did not fit.
-            raise type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()} (nothing "
-                            "was written)", str(path)) from exc
-        raise
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
 def read(path_or_file, format: str | None = None, **kw):
     """Read a FAP stream from a path or file object; the format is detected by content, then
     by extension, unless ``format`` names it. Returns a FapSequence."""
+    return read_described(path_or_file, format, **kw)[0]
+
+
+def read_described(path_or_file, format: str | None = None, *, describe: bool = False, **kw):
+    """Read a FAP stream as ``read`` does and say what it was: ``(FapSequence, Format, facts)``.
+
+    With ``describe``, a format that can describe its encoding (``Format.inspect``, e.g. the
+    bitstream's planes and quantisers) does so in the same single pass over the input (which
+    may be a pipe that cannot be read twice), and ``facts`` is its dict; otherwise ``facts`` is
+    None. ``kw`` go to the reader (not to ``inspect``)."""
     with open_source(path_or_file) as f0:
         name = source_name(path_or_file)
         if format:
@@ -270,7 +170,21 @@ def read(path_or_file, format: str | None = None, **kw):
         else:
             head, f = peek(f0)
             fmt = detect_format(head, name)
-        return fmt.reader(f, source=name, **kw)
+        if describe and fmt.inspect is not None:
+            seq, facts = fmt.inspect(f, source=name)
+            return seq, fmt, facts
+        return fmt.reader(f, source=name, **kw), fmt, None
+
+
+def _named(exc: EncodeError, name: str) -> EncodeError:
+    """An encoder's error with the file being written in front (the encoders name FAP, frame and
+    value; the file is known only here), unless it names it already."""
+    if str(exc).startswith(f"{name}: "):
+        return exc
+    try:
+        return type(exc)(f"{name}: {exc}")
+    except TypeError:   # a subclass with its own constructor: leave it as it is
+        return exc
 
 
 def write(seq, path_or_file, format: str | None = None, **kw) -> None:
@@ -282,37 +196,75 @@ def write(seq, path_or_file, format: str | None = None, **kw) -> None:
         with atomic_output(path_or_file) as f:
             fmt.writer(seq, f, **kw)
     except EncodeError as exc:
-        # The encoders name FAP, frame and value; the file being written is known only here.
-        if str(exc).startswith(f"{name}: "):
+        named = _named(exc, name)
+        if named is exc:
             raise
-        try:
-            named = type(exc)(f"{name}: {exc}")
-        except TypeError:   # a subclass with its own constructor: leave it as it is
-            raise exc from None
         raise named from exc
 
 
-class OutputWriter:
-    """Base of writers that produce their output bit by bit (streaming encoders, video files).
+def open_writer(path_or_file, fps, name: str | None = None, format: str | None = None, **opts):
+    """A streaming writer of a FAP stream: ``write(chunk)`` short FapSequences as they are
+    made, then ``close()`` (or ``abort()``); also a context manager (close on success, abort on
+    an exception). Memory stays flat for formats that stream (``.fap``, ``.fba``); any other
+    format gathers the chunks and is written at ``close``. A path is written atomically.
 
-    Used as a context manager, a writer is closed (output finished and, for a path, renamed
-    into place) when the block ends normally and aborted (nothing left behind) when it raises.
-    Subclasses implement ``close``; ``abort`` by default only marks the writer done.
+    Parameters
+    ----------
+    path_or_file : str, os.PathLike or binary file object
+    fps : float, frames per second of the stream
+    name : str or None, the stream's name (where the format has one; None: the format's default)
+    format : str or None, a format name; None: from the path's extension
+    **opts : the format's writer options (as for ``write``)
+
+    Raises
+    ------
+    UnknownFormatError
+        No format named or none for the extension.
+    EncodeError
+        Options or frame rate the format refuses (naming the file), before any file exists.
+    OSError
+        The output cannot be written (``fapkit._files.check_output``).
     """
+    target = source_name(path_or_file)
+    fmt = format_for_output(target, format)
+    try:
+        if fmt.open_writer is not None:
+            return fmt.open_writer(path_or_file, fps, name, **opts)
+        return _GatheringWriter(fmt, path_or_file, fps, name, opts)
+    except EncodeError as exc:
+        named = _named(exc, target)
+        if named is exc:
+            raise
+        raise named from None
 
-    def close(self) -> None:  # pragma: no cover - every subclass has its own
-        raise NotImplementedError
+
+class _GatheringWriter(OutputWriter):
+    """``open_writer`` for a format without a streaming writer: the chunks are gathered and the
+    whole sequence is written by the format's ``writer`` at ``close``."""
+
+    def __init__(self, fmt: Format, path_or_file, fps, name, opts):
+        if isinstance(path_or_file, (str, os.PathLike)):
+            check_output(path_or_file)         # refuse before any frame is computed
+        self._fmt, self._target, self._opts = fmt, path_or_file, opts
+        self.fps, self.name = float(fps), name
+        self._parts, self._closed = [], False
+
+    def write(self, chunk) -> None:
+        if self._closed:
+            raise EncodeError(f"{self._fmt.name} writer: write after close")
+        self._parts.append(chunk)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        seq = (FapSequence.concatenate(self._parts) if self._parts
+               else FapSequence.empty(self.fps))
+        if self.name is not None:
+            seq.name = str(self.name)
+        self._parts = []
+        write(seq, self._target, self._fmt.name, **self._opts)
 
     def abort(self) -> None:
-        """Give up without finishing the output."""
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
-        return False
-
+        self._closed = True
+        self._parts = []

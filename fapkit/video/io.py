@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .._mp4 import Mp4Writer
 from .._optional import import_optional
-from ..errors import DecodeError, FapkitError
+from ..errors import ArgumentError, DecodeError
 from ..face.camera import Camera
-from ..io.registry import OutputWriter
 
 #: Vertical field of view assumed when no camera is given, degrees.
 DEFAULT_FOV_Y_DEG = 25.0
@@ -51,7 +51,7 @@ def open_frames(source):
         if path.is_dir():
             files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS)
             if not files:
-                raise FapkitError(f"{path}: a frame folder must hold PNG files (frame_0000.png, ...)")
+                raise DecodeError(f"{path}: a frame folder must hold PNG files (frame_0000.png, ...)")
             fps = _folder_fps(path)
             return (_read_png(p) for p in files), {"fps": fps, "frames": len(files), "source": str(path)}
         if not path.exists():
@@ -138,7 +138,7 @@ def read_camera(path, width=None, height=None) -> Camera:
 
 def write_camera(camera, path) -> None:
     """Write a calibration JSON (atomically)."""
-    from ..io.registry import atomic_output
+    from .._files import atomic_output
     d = {"width": camera.width, "height": camera.height, "fx": camera.fx, "fy": camera.fy,
          "cx": camera.cx, "cy": camera.cy, "R": np.asarray(camera.R).tolist(),
          "t": np.asarray(camera.t).tolist()}
@@ -164,11 +164,13 @@ def resolve_camera(camera, width, height) -> Camera:
     try:
         return Camera.from_string(text, width, height)
     except ValueError as exc:
-        raise FapkitError(str(exc)) from None
+        raise ArgumentError(str(exc)) from None
 
 
-class VideoWriter(OutputWriter):
-    """Write RGB frames to an MP4 (H.264) with PyAV, atomically (temp file renamed on close).
+class VideoWriter(Mp4Writer):
+    """Write RGB frames to an MP4 (H.264) with PyAV, atomically: the one H.264 writer
+    (``fapkit._mp4.Mp4Writer``) with the debug videos' settings (x264's default preset, the
+    container named by the extension: .mp4, .m4v or .mov).
 
     Parameters
     ----------
@@ -181,40 +183,13 @@ class VideoWriter(OutputWriter):
         "yuv420p" plays everywhere; "yuv444p" keeps full colour resolution.
     """
 
+    #: FFmpeg muxer per extension (what FFmpeg itself picks for these names).
+    CONTAINERS = {".mp4": "mp4", ".m4v": "ipod", ".mov": "mov"}
+
     def __init__(self, path, fps, width, height, crf=18, pix_fmt="yuv420p"):
-        av = _av()
-        from fractions import Fraction
-        self.path = Path(path)
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"{self.path}: the folder {self.path.parent} does not exist")
-        self._tmp = self.path.with_name(f".{self.path.name}.tmp{self.path.suffix}")
-        self._container = av.open(str(self._tmp), mode="w")
-        rate = Fraction(fps).limit_denominator(1001)
-        self._stream = self._container.add_stream("libx264", rate=rate)
-        self._stream.width, self._stream.height = int(width), int(height)
-        self._stream.pix_fmt = pix_fmt
-        self._stream.options = {"crf": str(int(crf))}
-        self._av = av
-
-    def write(self, image) -> None:
-        """Add one frame, uint8 (H, W, 3|4) RGB(A)."""
-        img = np.ascontiguousarray(np.asarray(image)[..., :3], dtype=np.uint8)
-        frame = self._av.VideoFrame.from_ndarray(img, format="rgb24")
-        for packet in self._stream.encode(frame):
-            self._container.mux(packet)
-
-    def close(self) -> None:
-        for packet in self._stream.encode():
-            self._container.mux(packet)
-        self._container.close()
-        os.replace(self._tmp, self.path)
-
-    def abort(self) -> None:
-        try:
-            self._container.close()
-        finally:
-            if self._tmp.exists():
-                self._tmp.unlink()
+        container = self.CONTAINERS.get(Path(path).suffix.lower(), "mp4")
+        super().__init__(path, width, height, fps, crf=crf, preset=None, pix_fmt=pix_fmt,
+                         container=container)
 
 
 def draw_markers(image, detected, projected, status=None) -> np.ndarray:
@@ -255,3 +230,28 @@ def draw_markers(image, detected, projected, status=None) -> np.ndarray:
             put(vi, ui + d, (255, 255, 255))
             put(vi + d, ui, (255, 255, 255))
     return out
+
+
+def write_debug_video(source, diag, path) -> None:
+    """Re-read the video ``source`` (as ``open_frames`` takes it) and write it to the MP4
+    ``path`` with the markers ``diag`` (a ``VideoDiagnostics`` of that video) detected and
+    re-projected drawn (``draw_markers``), one output frame per tracked frame."""
+    frames, meta = open_frames(source)
+    writer = None
+    try:
+        for i, img in enumerate(frames):
+            if i >= len(diag.iterations):
+                break
+            out = draw_markers(img, diag.detected[i], diag.projected[i], diag.status[i])
+            if writer is None:
+                h, w = out.shape[:2]
+                writer = VideoWriter(path, diag.fps, w + (w % 2), h + (h % 2))
+            if out.shape[0] % 2 or out.shape[1] % 2:  # H.264 wants even sizes
+                out = np.pad(out, ((0, out.shape[0] % 2), (0, out.shape[1] % 2), (0, 0)))
+            writer.write(out)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if writer is not None:
+        writer.close()
