@@ -13,11 +13,12 @@ import contextlib
 import errno
 import io
 import os
+import stat
 import tempfile
 from pathlib import Path
 
-__all__ = ["AtomicFile", "open_output", "atomic_output", "check_output", "open_source", "peek",
-           "source_name", "OutputWriter", "SNIFF_BYTES"]
+__all__ = ["AtomicFile", "open_output", "atomic_output", "check_output", "output_target",
+           "open_source", "peek", "source_name", "OutputWriter", "SNIFF_BYTES"]
 
 #: How many leading bytes a sniffer sees.
 SNIFF_BYTES = 4096
@@ -80,15 +81,56 @@ class _Prepend(io.RawIOBase):
         return len(data)
 
 
+def _kind(mode: int) -> str | None:
+    """What a non-regular file is, for messages (``None`` for a regular file)."""
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISFIFO, "a FIFO"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return None if stat.S_ISREG(mode) else "not a regular file"
+
+
+def output_target(path) -> tuple:
+    """Where a write to ``path`` really goes: ``(target, direct)``.
+
+    A symlink is followed (to its final target, which may not exist yet), so that the link
+    stays a link and the file it names is the one replaced. ``direct`` is true for a character
+    device or a FIFO (``/dev/null``, ``/dev/stdout``, a pipe made with mkfifo): those are
+    written in place, since renaming a file over them would replace the device with a file.
+    Anything else that exists and is not a regular file (a block device, a socket) is refused
+    with an ``OSError`` naming ``path``, as is a folder.
+    """
+    path = Path(path)
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
+    try:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        return target, False
+    except OSError:
+        return target, False               # let the write itself report what is wrong
+    kind = _kind(mode)
+    if kind is None:
+        return target, False
+    if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
+        return target, True
+    if stat.S_ISDIR(mode):
+        raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name to write",
+                                str(path))
+    raise OSError(errno.EINVAL, f"is {kind}, not a regular file: refusing to write to it",
+                  str(path))
+
+
 def check_output(path) -> None:
     """Raise the ``OSError`` a write to ``path`` would meet, before any work is done: the
-    path is a folder, or its folder does not exist or is not a folder. The error names
-    ``path`` (``exc.filename``), so a command can report it before spending time on output
-    that could not be written."""
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name to write", str(path))
-    parent = path.parent
+    path is a folder or another kind of file that cannot be replaced (a block device, a
+    socket; see ``output_target``), or its folder does not exist or is not a folder. The
+    error names ``path`` (``exc.filename``), so a command can report it before spending time
+    on output that could not be written."""
+    target, direct = output_target(path)
+    if direct:
+        return
+    parent = target.parent
     if not parent.exists():
         raise FileNotFoundError(errno.ENOENT, f"cannot write: the folder {str(parent)!r} does not "
                                 "exist", str(path))
@@ -97,12 +139,14 @@ def check_output(path) -> None:
                                  str(path))
 
 
-def _name_the_output(exc: OSError, path: Path) -> OSError:
+def _name_the_output(exc: OSError, path: Path, direct: bool = False) -> OSError:
     """The error to raise for a failed write to ``path``: a full disk says only "No space left
-    on device", so say which file did not fit; any other error as it is."""
+    on device", so say which file did not fit; any other error as it is. ``direct``: the write
+    went to a device in place, so part of it may have been written."""
     if exc.filename is None and exc.errno in _WRITE_ERRNOS:
-        return type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()} (nothing "
-                         "was written)", str(path))
+        what = "" if direct else " (nothing was written)"
+        return type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()}{what}",
+                         str(path))
     return exc
 
 
@@ -110,7 +154,9 @@ class AtomicFile:
     """An output file that appears at ``path`` only when it is complete.
 
     The bytes go to a temporary file in the target's folder (``.file``); ``commit()`` renames it
-    into place, ``discard()`` removes it. As a context manager it commits when the block ends
+    into place, ``discard()`` removes it. A symlink is followed: the file it points to is
+    replaced, in that file's folder. A character device or FIFO (``/dev/null``) is written in
+    place (``direct``); other files that are not regular files are refused (``output_target``). As a context manager it commits when the block ends
     normally and discards when it raises.
 
     Parameters
@@ -127,13 +173,26 @@ class AtomicFile:
     def __init__(self, path, mode: str = "wb"):
         self.path = Path(path)
         check_output(self.path)
+        target, self.direct = output_target(self.path)
+        self._tmp = None
+        if self.direct:
+            # A device or FIFO is written in place: there is nothing to rename over it, and a
+            # failed write cannot be taken back (a reader may already have the bytes).
+            try:
+                self.file = open(target, mode)
+            except OSError as exc:
+                raise type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()}",
+                                str(self.path)) from None
+            self.done = False
+            return
         try:
-            fd, self._tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp",
-                                             dir=self.path.parent or ".")
+            fd, self._tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp",
+                                             dir=target.parent or ".")
         except OSError as exc:
             # Name the file asked for, not the temporary file nobody asked for.
-            raise type(exc)(exc.errno, f"cannot create a file in {str(self.path.parent)!r}: "
+            raise type(exc)(exc.errno, f"cannot create a file in {str(target.parent)!r}: "
                             f"{(exc.strerror or '').lower()}", str(self.path)) from None
+        self._target = target
         # mkstemp makes the file private (0600); give it the permissions an ordinary open() would.
         umask = os.umask(0)
         os.umask(umask)
@@ -148,10 +207,12 @@ class AtomicFile:
         self.done = True
         try:
             self.file.close()
-            os.replace(self._tmp, self.path)
+            if not self.direct:
+                # Into the symlink's target, not over the link (see output_target).
+                os.replace(self._tmp, self._target)
         except OSError as exc:
             self._remove()
-            named = _name_the_output(exc, self.path)
+            named = _name_the_output(exc, self.path, self.direct)
             if named is exc:
                 raise
             raise named from exc
@@ -169,6 +230,8 @@ class AtomicFile:
         self._remove()
 
     def _remove(self) -> None:
+        if self._tmp is None:
+            return
         with contextlib.suppress(OSError):
             os.unlink(self._tmp)
 
@@ -181,7 +244,7 @@ class AtomicFile:
             return False
         self.discard()
         if isinstance(exc, OSError):
-            named = _name_the_output(exc, self.path)
+            named = _name_the_output(exc, self.path, self.direct)
             if named is not exc:
                 raise named from exc
         return False

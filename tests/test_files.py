@@ -99,3 +99,94 @@ def test_peek_keeps_non_seekable_streams_whole():
 
     head, f = _files.peek(OneWay(b"0123456789"), 4)
     assert head == b"0123" and f.read() == b"0123456789"
+
+
+# ------------------------------------------------------------ devices, FIFOs and links (issue 12)
+
+def test_a_symlink_is_followed_and_its_target_replaced_in_its_folder(tmp_path):
+    real_dir = tmp_path / "real"
+    real_dir.mkdir()
+    real = real_dir / "x.fap"
+    real.write_bytes(b"old")
+    link = tmp_path / "link.fap"
+    link.symlink_to(real)
+    with _files.atomic_output(link) as f:
+        f.write(b"new")
+    assert link.is_symlink() and real.read_bytes() == b"new"
+    assert leftovers(tmp_path) == [] and leftovers(real_dir) == []
+
+
+def test_a_dangling_symlink_creates_its_target(tmp_path):
+    link = tmp_path / "link.fap"
+    link.symlink_to(tmp_path / "later.fap")
+    with _files.atomic_output(link) as f:
+        f.write(b"x")
+    assert link.is_symlink() and (tmp_path / "later.fap").read_bytes() == b"x"
+
+
+def test_a_fifo_is_written_in_place(tmp_path):
+    import os
+    import threading
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()))
+    reader.start()
+    with _files.atomic_output(fifo) as f:
+        f.write(b"through the pipe")
+    reader.join(10)
+    assert got == [b"through the pipe"]
+    assert fifo.is_fifo() and leftovers(tmp_path) == []
+
+
+def device(tmp_path, name, minor):
+    """A character device node in ``tmp_path`` (1, minor: 3 = null, 7 = full), so that a
+    regression replaces a node of the test's own and never the real ``/dev`` ones."""
+    import os
+    import stat
+    path = tmp_path / name
+    try:
+        os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, minor))
+    except OSError:
+        pytest.skip("cannot make a device node here")
+    return path
+
+
+def test_a_character_device_stays_a_device(tmp_path):
+    import os
+    import stat
+    dev = device(tmp_path, "null", 3)
+    _files.check_output(dev)
+    with _files.atomic_output(dev) as f:
+        f.write(b"gone")
+    with _files.atomic_output(dev, "w") as f:
+        f.write("gone")
+    assert stat.S_ISCHR(os.stat(dev).st_mode) and leftovers(tmp_path) == []
+
+
+def test_a_full_device_reports_no_space_left(tmp_path):
+    import os
+    import stat
+    full = device(tmp_path, "full", 7)
+    with pytest.raises(OSError, match="cannot write: no space left on device:") as info:
+        with _files.atomic_output(full) as f:
+            f.write(b"x" * 100)
+    assert info.value.filename == str(full)
+    assert stat.S_ISCHR(os.stat(full).st_mode) and leftovers(tmp_path) == []
+
+
+def test_a_socket_is_refused_with_one_line(tmp_path):
+    import os
+    import socket
+    path = tmp_path / "s.sock"
+    sock = socket.socket(socket.AF_UNIX)
+    try:
+        sock.bind(str(path))
+        with pytest.raises(OSError, match="is a socket, not a regular file") as info:
+            _files.check_output(path)
+        assert info.value.filename == str(path)
+        with pytest.raises(OSError, match="is a socket"):
+            _files.AtomicFile(path)
+        assert os.path.exists(path) and not path.is_file()
+    finally:
+        sock.close()
