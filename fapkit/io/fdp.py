@@ -14,6 +14,7 @@
 """
 from __future__ import annotations
 
+import codecs
 import math
 import re
 import warnings
@@ -185,7 +186,7 @@ def read_fdp(path_or_file) -> FeaturePointSet:
     if isinstance(data, str):
         data = data.encode("utf-8")
     head = data.lstrip(b"\xef\xbb\xbf \t\r\n")
-    if head.startswith(b"<"):
+    if _xml_head(data[:4096]).startswith(b"<"):
         return decode_xface_fdp(data, source=source)
     first = next((ln.strip() for ln in head.splitlines()
                   if ln.strip() and not ln.lstrip().startswith(b"#")), b"")
@@ -206,8 +207,70 @@ class _Node:
         return next((c for c in self.children if c.tag == tag), None)
 
 
+#: Byte order marks, longest first (UTF-32 LE starts with UTF-16 LE's mark).
+_BOMS = ((codecs.BOM_UTF32_LE, "utf-32-le"), (codecs.BOM_UTF32_BE, "utf-32-be"),
+         (codecs.BOM_UTF8, "utf-8"), (codecs.BOM_UTF16_LE, "utf-16-le"),
+         (codecs.BOM_UTF16_BE, "utf-16-be"))
+#: How "<?" (or "<x") looks without a mark in the wide encodings (XML 1.0, appendix F.1).
+_WIDE_STARTS = ((b"<\0\0\0", "utf-32-le"), (b"\0\0\0<", "utf-32-be"), (b"<\0", "utf-16-le"),
+                (b"\0<", "utf-16-be"))
+_DECLARED = re.compile(r"""^<\?xml[^>]*?\sencoding\s*=\s*["']([^"']*)["']""")
+
+
+def _xml_family(data: bytes) -> tuple:
+    """``(encoding, bom_length)`` the bytes themselves say (a mark, or the wide form of '<'),
+    or ``(None, 0)`` for an ASCII-compatible file."""
+    for bom, name in _BOMS:
+        if data.startswith(bom):
+            return name, len(bom)
+    for start, name in _WIDE_STARTS:
+        if data.startswith(start):
+            return name, 0
+    return None, 0
+
+
+def _xml_text(data: bytes, source: str) -> str:
+    """The text of an XML file, decoded by its mark or its declared ``encoding`` (any codec
+    Python knows, multi-byte ones included: expat itself reads only single-byte ones)."""
+    family, skip = _xml_family(data)
+    body = data[skip:]
+    head = body[:512].decode(family or "latin-1", errors="replace")
+    m = _DECLARED.match(head)
+    declared = m.group(1) if m else None
+    if declared is not None:
+        try:
+            declared_name = codecs.lookup(declared).name
+        except LookupError:
+            raise DecodeError(f"malformed XML: unknown encoding {declared!r}", source=source,
+                              line=1) from None
+    encoding = family or "utf-8"
+    if declared is not None and family is None:
+        encoding = declared_name
+    elif declared is not None:
+        # A mark decides the byte order; the declaration must at least name the same family.
+        bare = family.split("-")[:2]
+        if declared_name.replace("_", "-").split("-")[:2] != bare:
+            raise DecodeError(f"the XML declares encoding {declared!r} but the file is written in "
+                              f"{family.upper()}", source=source, line=1)
+    try:
+        text = codecs.decode(body, encoding)
+    except UnicodeDecodeError as exc:
+        line = codecs.decode(body[:exc.start], encoding, errors="replace").count("\n") + 1
+        raise DecodeError(f"not valid {encoding} text: byte 0x{body[exc.start]:02x} at offset "
+                          f"{exc.start + skip}", source=source, line=line) from None
+    if family is None and not text.lstrip("\ufeff \t\r\n").startswith("<"):
+        raise DecodeError(f"the XML declares encoding {declared!r} but the file is not written in "
+                          "it", source=source, line=1)
+    return text.lstrip("\ufeff")
+
+
 def _parse_xml(data: bytes, source: str) -> _Node:
-    """A small element tree with line numbers (expat), so errors can name the line."""
+    """A small element tree with line numbers (expat), so errors can name the line.
+
+    An FDP never needs a DTD, and a DTD's entities can expand a small file into gigabytes, so
+    a document type declaration (and with it any entity declaration) is refused outright.
+    """
+    text = _xml_text(data, source)
     parser = xml.parsers.expat.ParserCreate()
     root = _Node("", {}, 0)
     stack = [root]
@@ -223,16 +286,25 @@ def _parse_xml(data: bytes, source: str) -> _Node:
     def chars(text):
         stack[-1].text.append(text)
 
+    def doctype(*_):
+        raise DecodeError("a DTD (<!DOCTYPE ...>) is not allowed in an .fdp file (DTDs and "
+                          "entities are refused)", source=source, line=parser.CurrentLineNumber)
+
+    def entity(*_):   # only reachable without a DOCTYPE, i.e. never; kept as a second lock
+        raise DecodeError("an entity declaration is not allowed in an .fdp file", source=source,
+                          line=parser.CurrentLineNumber)
+
     parser.StartElementHandler = start
     parser.EndElementHandler = end
     parser.CharacterDataHandler = chars
+    parser.StartDoctypeDeclHandler = doctype
+    parser.EntityDeclHandler = entity
+    parser.SetParamEntityParsing(xml.parsers.expat.XML_PARAM_ENTITY_PARSING_NEVER)
     try:
-        parser.Parse(data, True)
+        parser.Parse(text, True)
     except xml.parsers.expat.ExpatError as exc:
         raise DecodeError(f"malformed XML: {xml.parsers.expat.ErrorString(exc.code)} (column "
                           f"{exc.offset + 1})", source=source, line=exc.lineno) from None
-    except LookupError as exc:   # an encoding="..." that Python does not know
-        raise DecodeError(f"malformed XML: {exc}", source=source, line=1) from None
     if not root.children:
         raise DecodeError("no XML element", source=source, line=1)
     return root.children[0]
@@ -487,8 +559,19 @@ def write_feature_points(fps: FeaturePointSet, path_or_file) -> None:
         f.write(data)
 
 
+def _xml_head(head: bytes) -> bytes:
+    """The start of a file as ASCII-compatible bytes, without a mark or leading blanks, so
+    that a UTF-16 or UTF-32 XML file is recognised as XML."""
+    family, skip = _xml_family(head)
+    if family is not None and family != "utf-8":
+        cut = len(head) - (len(head) - skip) % 4
+        head = head[skip:cut].decode(family, errors="ignore").encode("utf-8")
+    return head.lstrip(b"\xef\xbb\xbf \t\r\n")
+
+
 def _sniff_xface(head: bytes) -> bool:
-    return head.lstrip(b"\xef\xbb\xbf \t\r\n").startswith(b"<") and b"<xfdp" in head
+    head = _xml_head(head)
+    return head.startswith(b"<") and b"<xfdp" in head
 
 
 def _sniff_points(head: bytes) -> bool:

@@ -267,3 +267,59 @@ def test_damaged_files_give_a_set_or_a_decode_error():
                 assert exc.source == "<bytes>"
                 continue
         assert isinstance(s, FeaturePointSet)
+
+
+# ------------------------------------------------------------------- XML hardening (issue 12)
+
+_BODY = '<xfdp><fdp name="2.1" index="3"/></xfdp>'
+
+
+def _decl(encoding):
+    return f'<?xml version="1.0" encoding="{encoding}"?>'
+
+
+@pytest.mark.parametrize("dtd", [
+    '<!DOCTYPE xfdp>',
+    '<!DOCTYPE xfdp [<!ENTITY a "' + "x" * 290 + '">]>',
+    '<!DOCTYPE xfdp SYSTEM "http://example.invalid/x.dtd">',
+    '<!DOCTYPE xfdp [<!ENTITY % p SYSTEM "file:///etc/passwd"> %p;]>',
+])
+def test_xface_dtds_and_entities_are_refused(dtd, tmp_path):
+    path = tmp_path / "bomb.fdp"
+    refs = "&a;" * 1000 if "ENTITY a" in dtd else ""
+    path.write_text('<?xml version="1.0"?>' + dtd + "<xfdp>" + refs + "</xfdp>")
+    with pytest.raises(DecodeError, match=r"bomb.fdp, line 1: a DTD \(<!DOCTYPE ...>\) is not "
+                                          r"allowed in an .fdp file") as e:
+        read_fdp(path)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("encoding", ["utf-7", "utf-32", "shift_jis", "euc-jp", "gb18030", "big5",
+                                      "utf-16-le", "utf-16", "utf-16-be", "iso-8859-1"])
+def test_xface_declared_encodings_are_read(encoding):
+    s = read_fdp((_decl(encoding) + _BODY).encode(encoding))
+    assert s.vertex_indices == {"2.1": 3}
+
+
+@pytest.mark.parametrize("bom, codec", [(b"\xff\xfe", "utf-16-le"), (b"\xfe\xff", "utf-16-be"),
+                                        (b"\xef\xbb\xbf", "utf-8")])
+def test_xface_with_a_byte_order_mark_is_read(bom, codec, tmp_path):
+    path = tmp_path / "bom.fdp"
+    path.write_bytes(bom + (_decl(codec.split("-l")[0].split("-b")[0].upper()) + _BODY)
+                     .encode(codec))
+    assert read_fdp(path).vertex_indices == {"2.1": 3}
+    from fapkit.io.fdp import _sniff_xface
+    assert _sniff_xface(path.read_bytes())
+
+
+@pytest.mark.parametrize("data, match", [
+    ((_decl("shift_jis") + "\n" + _BODY).encode("ascii") + b"\x81",
+     r"line 2: not valid shift_jis text: byte 0x81 at offset 83"),
+    (b"\xff\xfe" + (_decl("shift_jis") + _BODY).encode("utf-16-le"),
+     r"line 1: the XML declares encoding 'shift_jis' but the file is written in UTF-16-LE"),
+    ((_decl("utf-32") + _BODY).encode("ascii"), r"line 1: not valid utf-32"),
+])
+def test_xface_encoding_errors_are_one_line(data, match):
+    with pytest.raises(DecodeError, match=match) as e:
+        read_fdp(data)
+    assert "\n" not in str(e.value)
