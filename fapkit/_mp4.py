@@ -18,6 +18,7 @@ import numpy as np
 from ._files import AtomicFile, OutputWriter
 from ._optional import import_optional
 from .errors import AudioWarning, EncodeError
+from .rates import check_frame_rate
 
 
 def check_frame(image, size) -> np.ndarray:
@@ -67,9 +68,10 @@ class Mp4Writer(OutputWriter):
         width, height = int(width), int(height)
         if pix_fmt == "yuv420p" and (width % 2 or height % 2):
             raise EncodeError(f"H.264 (yuv420p) needs an even width and height, got {width}x{height}")
-        if not fps > 0:
-            raise EncodeError(f"fps must be positive, got {fps}")
-        self.size, self.fps, self.background = (width, height), float(fps), background
+        # The rate becomes a fraction for the container's time base: within the rendering
+        # range it always is one (1e308 fps overflows in PyAV).
+        fps = check_frame_rate("render", fps, error=EncodeError)
+        self.size, self.fps, self.background = (width, height), fps, background
         if isinstance(audio, (str, os.PathLike)):
             from .audio import AudioSource
             audio = AudioSource(audio)

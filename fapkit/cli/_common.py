@@ -54,14 +54,20 @@ def number(kind=float, *, low=None, high=None, low_open=False):
         try:
             v = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {_shown(text)}") from None
         if kind is float and not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected a finite number {rng}, got {_shown(text)}")
         if (low is not None and (v < low or (low_open and v == low))) or \
                 (high is not None and v > high):
-            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {_shown(text)}")
         return v
     return parse
+
+
+def _shown(text) -> str:
+    """An argument as a message quotes it: whole unless it is very long (a 400-digit number)."""
+    from ..rates import rate_text
+    return repr(rate_text(str(text)))
 
 
 def positive(kind=float, high=None):

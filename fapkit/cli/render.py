@@ -6,7 +6,8 @@ import sys
 import warnings
 
 from ..errors import ArgumentError, FapkitWarning
-from ._common import check_outputs, positive
+from ..rates import FRAME_RATES
+from ._common import check_outputs, number, positive
 
 DESCRIPTION = """\
 Animate a head with a FAP stream (.fap text or .fba binary) and write the result:
@@ -22,8 +23,6 @@ its FAPU come from its own feature points, so the same stream animates any face)
 #: buffers grow with the pixel count (4096x4096 takes about 0.8 GB), so 8192 (8K) bounds them
 #: to a few GB; beyond that a typo such as 99999x99999 would end in a MemoryError.
 MAX_DRAWN_SIDE = 8192
-#: Highest output frame rate: frames are held, so a huge rate only multiplies identical frames.
-MAX_FPS = 1000.0
 #: Most output frames (about 4.6 days at 25 fps). Gaps in the frame numbers are held, so one
 #: mistyped frame number (10**12) would otherwise ask for terabytes of row indices.
 MAX_OUTPUT_FRAMES = 10 ** 7
@@ -58,8 +57,10 @@ def register(subparsers) -> None:
     p.add_argument("--size", type=_size, default=(352, 288), metavar="WxH",
                    help="image size in pixels (default 352x288, CIF)")
     p.add_argument("--view", choices=tuple(VIEWS), default="front", help="camera direction (default front)")
-    p.add_argument("--fps", type=positive(float, high=MAX_FPS), metavar="N",
-                   help=f"output frame rate up to {MAX_FPS:g} (frames are held); default the stream's")
+    rates = FRAME_RATES["render"]
+    p.add_argument("--fps", type=number(float, low=rates.low, high=rates.high), metavar="N",
+                   help=f"output frame rate, {rates.low:g} to {rates.high:g} (frames are held); "
+                        "default the stream's")
     p.add_argument("--supersample", type=positive(int), default=2, metavar="N",
                    help="anti-aliasing: draw N times larger and average (default 2; 1 = off); "
                         f"size times N is at most {MAX_DRAWN_SIDE} a side")
@@ -94,6 +95,10 @@ def run(args) -> int:
     seq = fapkit.read(args.input)
     if not len(seq):
         raise ArgumentError(f"{args.input}: the stream has no frames to render")
+    if args.fps is None:
+        problem = FRAME_RATES["render"].problem(seq.fps)
+        if problem is not None:
+            raise ArgumentError(f"{args.input}: the stream's {problem}; choose one with --fps")
     fps_out = float(args.fps or seq.fps)
     n_out = output_frame_count(seq, fps_out)
     if n_out > MAX_OUTPUT_FRAMES:

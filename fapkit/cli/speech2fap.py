@@ -3,6 +3,11 @@ from __future__ import annotations
 
 import sys
 
+from ..rates import FRAME_RATES
+from ._common import number
+
+SPEECH_FPS = FRAME_RATES["speech"]
+
 #: Inputs above this size show a progress bar (on a terminal, unless --quiet).
 PROGRESS_BYTES = 5_000_000
 
@@ -19,7 +24,8 @@ def register(subparsers) -> None:
                     "stereo) is streamed, so long files need little memory.")
     p.add_argument("input", help="speech audio file")
     p.add_argument("-o", "--output", required=True, help="output stream, .fap (text) or .fba (binary)")
-    p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30, the rate the shipped weights were trained at; "
+    p.add_argument("--fps", type=number(float, low=SPEECH_FPS.low, high=SPEECH_FPS.high), default=30.0,
+                   help=f"frame rate, {SPEECH_FPS.low:g} to {SPEECH_FPS.high:g} (default 30, the rate the shipped weights were trained at; "
                         "another rate changes the block length the network sees)")
     p.add_argument("--weights", default=None,
                    help="'context' (default: the paper's network plus 2 past and 1 future block of context), 'paper' (the paper's 11 inputs), or a .npz from 'fapkit train'")

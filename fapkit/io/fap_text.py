@@ -22,6 +22,7 @@ from .. import spec
 from ..errors import DecodeError, EncodeError, FormatWarning
 from ..stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapSequence
 from .._files import OutputWriter, atomic_output, open_source, source_name
+from ..rates import FRAME_RATES, rate_problem, rate_text
 from .registry import Format, register_format
 
 #: Header version fapkit writes (spec/fap-text-format.md, "Canonical form").
@@ -185,9 +186,12 @@ def decode_fap_text(data, source: str = "<bytes>", *, fps: float | None = None) 
             warn("no-header", first + 1, "no header line 'version name fps nframes': read as "
                  f"header-less at {_fps_note(fps)} (Greta (Java) drops the first frame of such "
                  "files; fapkit does not)")
+        if fps is not None:
+            # Any positive, finite rate (as FapSequence holds); the caller chose it.
+            problem = rate_problem(fps)
+            if problem is not None:
+                raise DecodeError(f"fps={rate_text(fps)}: {problem}", source=source)
         fps_read = float(fps) if fps is not None else DEFAULT_FPS
-        if not (np.isfinite(fps_read) and fps_read > 0):
-            raise DecodeError(f"fps={fps!r} is not a positive frame rate", source=source)
 
     mask_lines, value_lines, mask_nos, value_nos = _split_records(lines, data_rows, source, warn)
     seq = _decode_records(mask_lines, value_lines, mask_nos, value_nos, fps_read, name, source, warn)
@@ -276,14 +280,18 @@ def _parse_header(line: bytes, lineno: int, source: str, warn):
              "read as 2.1")
     if not _NUM_RE.fullmatch(fps_text):
         raise DecodeError(f"expected the frame rate as a number in the header's last-but-one "
-                          f"field, got {fps_text!r}", source=source, line=lineno)
+                          f"field, got {rate_text(fps_text)!r}", source=source, line=lineno)
     fps = float(fps_text)
+    reader = FRAME_RATES["reader"]
     if not (np.isfinite(fps) and fps > 0):
-        raise DecodeError(f"the header's frame rate {fps_text} is not positive", source=source,
-                          line=lineno)
+        raise DecodeError(f"the header's {rate_problem(fps_text)}", source=source, line=lineno)
+    if fps not in reader:
+        # Read anyway (a stream may hold any positive rate) but say it: most likely a broken
+        # header, and the parts that use the rate have their own ranges (fapkit.rates).
+        warn("fps-range", lineno, f"the header's {reader.problem(fps_text)}; read as given")
     if _format_fps(fps) != fps_text:
-        warn("fps-format", lineno, f"frame rate written as {fps_text!r}; the canonical spelling is "
-             f"{_format_fps(fps)!r}")
+        warn("fps-format", lineno, f"frame rate written as {rate_text(fps_text)!r}; the canonical "
+             f"spelling is {rate_text(_format_fps(fps))!r}")
     if not re.fullmatch(r"[0-9]+", n_text):
         raise DecodeError(f"expected the number of frames as a non-negative integer in the "
                           f"header's last field, got {n_text!r}", source=source, line=lineno)

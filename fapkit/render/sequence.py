@@ -14,6 +14,7 @@ import numpy as np
 from .. import spec
 from ..audio import AudioSource
 from ..errors import ArgumentError
+from ..rates import check_frame_rate
 from .renderer import Renderer
 from .writers import open_writer, output_kind
 
@@ -34,14 +35,19 @@ def output_frame_count(seq, fps=None) -> int:
     Parameters
     ----------
     seq : FapSequence, at least one frame
-    fps : float or None, output frame rate (None: the stream's)
+    fps : float or None, output frame rate (None: the stream's), within
+        ``fapkit.rates.FRAME_RATES["render"]``
     """
     if len(seq) == 0:
         raise ArgumentError("the stream has no frames to render")
-    fps_out = float(seq.fps if fps is None else fps)
-    if not fps_out > 0:
-        raise ArgumentError(f"the output frame rate must be positive, got {fps}")
-    return max(1, int(round((seq.duration - float(seq.times[0])) * fps_out)))
+    fps_out = check_frame_rate("render", seq.fps if fps is None else fps)
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = (seq.duration - float(seq.times[0])) * fps_out
+    if not np.isfinite(span):
+        # A stream at a tiny rate (1e-308 fps) lasts longer than a float can count.
+        raise ArgumentError(f"the stream's {len(seq)} frames at {seq.fps:g} fps last too long to "
+                            "render at any frame rate")
+    return max(1, int(round(span)))
 
 
 def output_rows(seq, fps=None) -> np.ndarray:

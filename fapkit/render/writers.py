@@ -23,6 +23,7 @@ import numpy as np
 
 from .._files import OutputWriter, atomic_output, open_output
 from .._mp4 import Mp4Writer, check_frame, flatten
+from ..rates import check_frame_rate
 from ..audio import AudioSource
 from ..errors import (ArgumentError, AudioWarning, EncodeError, MissingDependencyError,
                       UnknownFormatError)
@@ -145,9 +146,8 @@ class GifWriter(FrameWriter):
         except ImportError:  # pragma: no cover - Pillow comes with matplotlib
             raise MissingDependencyError("Pillow", "all", "GIF output") from None
         self._Image, self._gif = Image, GifImagePlugin
-        if not fps > 0:
-            raise EncodeError(f"fps must be positive, got {fps}")
-        self.fps, self.background, self.loop, self.size = float(fps), background, int(loop), size
+        fps = check_frame_rate("render", fps, error=EncodeError)
+        self.fps, self.background, self.loop, self.size = fps, background, int(loop), size
         self._out = open_output(path)
         self.n_frames = 0
         self._closed = False

@@ -160,6 +160,14 @@ class ClipCounter:
             self.done = True
 
 
+def check_speech_fps(fps, *, source=None) -> float:
+    """The estimator's frame rate as a float, or ``ArgumentError`` (one line) outside
+    ``fapkit.rates.FRAME_RATES["speech"]``: one block is 1/fps s of 16 kHz audio, so a high
+    rate leaves blocks of a few samples (or none), a low one blocks spanning several phonemes."""
+    from ..rates import check_frame_rate
+    return check_frame_rate("speech", fps, source)
+
+
 def check_speech_rate(rate, *, source="<audio>") -> int:
     """Refuse rates below 8 kHz or non-integer rates; warn about uncommon ones. Returns int Hz."""
     rate = check_rate(rate, source=source)

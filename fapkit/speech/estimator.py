@@ -56,7 +56,7 @@ class SpeechToFap:
                  pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
                  pause_tau: float = postprocess.PAUSE_TAU):
         self.net = load_network(weights)
-        self.fps = float(fps)
+        self.fps = audio.check_speech_fps(fps)
         self.visemes = bool(visemes)
         self.rate = audio.check_speech_rate(rate, source="SpeechToFap")
         self.resampler = audio_io.StreamResampler(self.rate, audio.TARGET_RATE)

@@ -52,9 +52,9 @@ def test_convert_help_names_defaults(capsys):
     (["--size", "99999x99999"], "argument --size: at most 8192 pixels a side"),
     (["--size", "0x0"], "width and height must be positive"),
     (["--size", "12x"], "expected WIDTHxHEIGHT such as 352x288"),
-    (["--fps", "0"], "argument --fps: expected a number > 0 and <= 1000, got '0'"),
-    (["--fps", "inf"], "argument --fps: expected a finite number > 0 and <= 1000, got 'inf'"),
-    (["--fps", "1e6"], "argument --fps: expected a number > 0 and <= 1000, got '1e6'"),
+    (["--fps", "0"], "argument --fps: expected a number 0.01..1000, got '0'"),
+    (["--fps", "inf"], "argument --fps: expected a finite number 0.01..1000, got 'inf'"),
+    (["--fps", "1e6"], "argument --fps: expected a number 0.01..1000, got '1e6'"),
     (["--view", "nonsense"], "argument --view: invalid choice: 'nonsense'"),
     (["--supersample", "0"], "argument --supersample: expected an integer > 0"),
 ])

@@ -490,7 +490,7 @@ def test_flipper_zero_app_refused_through_fapkit_read():
 
 
 def test_headerless_bad_fps_argument():
-    with pytest.raises(DecodeError, match="not a positive frame rate"):
+    with pytest.raises(DecodeError, match=r"fps=0: frame rate 0 is not positive"):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FormatWarning)
             read_fap_text(DATA / "no_header.fap", fps=0)

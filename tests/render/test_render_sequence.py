@@ -29,7 +29,7 @@ def test_output_frame_count_is_the_number_of_output_rows():
     for fps in (None, 3.0, 10.0, 25.0, 0.01):
         assert output_frame_count(seq, fps) == len(output_rows(seq, fps))
     assert output_frame_count(seq, 25.0) == 12
-    with pytest.raises(FapkitError, match="output frame rate must be positive, got 0"):
+    with pytest.raises(FapkitError, match="frame rate 0 is not positive"):
         output_frame_count(seq, 0)
     with pytest.raises(FapkitError, match="no frames to render"):
         output_frame_count(FapSequence.empty(), 25.0)
