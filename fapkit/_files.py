@@ -28,6 +28,20 @@ _WRITE_ERRNOS = {errno.ENOSPC, errno.EFBIG, errno.EROFS, errno.EIO,
                  getattr(errno, "EDQUOT", errno.ENOSPC)}
 
 
+#: The signal the CLI was asked to stop by (``fapkit.cli.main`` sets it), or None. Its handler
+#: raises ``Terminated`` where the program is, but code that calls back from C (numba's cache
+#: notifier, a ctypes callback) prints and drops that exception; so no output is committed and
+#: no render goes on once it is set (``stop_if_terminated``).
+terminated_by = None
+
+
+def stop_if_terminated() -> None:
+    """Raise ``Terminated`` again if a termination signal came (see ``terminated_by``)."""
+    if terminated_by is not None:
+        from .errors import Terminated
+        raise Terminated(terminated_by)
+
+
 def source_name(path_or_file) -> str:
     """The name to use in messages for a path, bytes or file object."""
     if isinstance(path_or_file, (bytes, bytearray, memoryview)):
@@ -204,6 +218,9 @@ class AtomicFile:
         """Close the temporary file and rename it into place (once; later calls do nothing)."""
         if self.done:
             return
+        if terminated_by is not None:
+            self.discard()
+            stop_if_terminated()
         self.done = True
         try:
             self.file.close()

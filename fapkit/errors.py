@@ -11,6 +11,20 @@ class FapkitError(Exception):
     """Root of all fapkit errors."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is (the CLI's handler), so that it unwinds as
+    for Ctrl-C: every ``with`` block removes its temporary file and keeps the existing target.
+
+    Attributes
+    ----------
+    signum : int, the signal
+    """
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
 class ArgumentError(FapkitError, ValueError):
     """bad argument value"""
 

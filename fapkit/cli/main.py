@@ -15,7 +15,7 @@ import os
 import sys
 import warnings
 
-from ..errors import FapkitError, FapkitWarning
+from ..errors import FapkitError, FapkitWarning, Terminated
 
 # Order is the order of ``fapkit --help``.
 SUBCOMMANDS = ("demo", "info", "validate", "convert", "plot", "speech2fap", "train", "render",
@@ -73,6 +73,36 @@ def error_message(exc: BaseException) -> str:
     return str(exc)
 
 
+def _terminate(signum, frame):
+    from .. import _files
+    _files.terminated_by = signum       # in case a callback from C swallows the exception
+    raise Terminated(signum)
+
+
+def _handle_termination() -> dict:
+    """Treat SIGTERM and SIGHUP as SIGINT (only from the main thread, and only where nobody
+    has set a handler of their own). Returns the handlers replaced, for ``_restore``."""
+    import signal
+    import threading
+    replaced = {}
+    if threading.current_thread() is not threading.main_thread():
+        return replaced
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is not None and signal.getsignal(signum) == signal.SIG_DFL:
+            replaced[signum] = signal.signal(signum, _terminate)
+    return replaced
+
+
+def _restore(replaced: dict) -> None:
+    """Put back the handlers ``_handle_termination`` replaced (``main`` called in-process)."""
+    import signal
+    from .. import _files
+    for signum, handler in replaced.items():
+        signal.signal(signum, handler)
+    _files.terminated_by = None
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -81,6 +111,14 @@ def main(argv=None) -> int:
         return 0
     warnings.formatwarning = _format_warning
     warnings.simplefilter("default", FapkitWarning)
+    replaced = _handle_termination()
+    try:
+        return _run(args)
+    finally:
+        _restore(replaced)
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into head(1) and friends: not an error
@@ -89,6 +127,9 @@ def main(argv=None) -> int:
         # A command whose exit status carries a result (validate: 1 = errors found) records it
         # before printing, so the status does not depend on how much the reader took.
         return int(getattr(args, "exit_status", 0) or 0)
+    except Terminated as exc:
+        print("fapkit: terminated", file=sys.stderr)
+        return 128 + exc.signum                  # as the shell reports a signal: 143, 129
     except KeyboardInterrupt:
         print("fapkit: interrupted", file=sys.stderr)
         return 130

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import spec
+from .._files import stop_if_terminated
 from ..audio import AudioSource
 from ..errors import ArgumentError
 from ..rates import check_frame_rate
@@ -183,6 +184,7 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                 image = renderer.draw_head(head, vertices, **kw)
                 last_row = row
             writer.write(image)
+            stop_if_terminated()      # a signal whose exception numba's compiler swallowed
             if compiling:
                 compiling = False
                 bar.set_description("render", refresh=False)

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._files import OutputWriter, atomic_output, open_output
+from .. import _files
+from .._files import OutputWriter, atomic_output, open_output, stop_if_terminated
 from .._mp4 import Mp4Writer, check_frame, flatten
 from ..rates import check_frame_rate
 from ..audio import AudioSource
@@ -97,6 +98,11 @@ class FrameWriter(OutputWriter):
 class PngFolderWriter(FrameWriter):
     """One PNG per frame in a folder: ``frame_000000.png``, ``frame_000001.png``, ...
 
+    The frames are written into a temporary folder beside it (``.NAME.xxxx.tmp``) and appear in
+    ``folder`` only when the writer closes: a new folder is renamed into place whole, the frames
+    of an existing one are moved in. An interrupted or failed render leaves no frames behind
+    (``abort`` removes the temporary folder), so a folder of frames is always a complete render.
+
     Parameters
     ----------
     folder : path, created if missing
@@ -104,26 +110,62 @@ class PngFolderWriter(FrameWriter):
     """
 
     def __init__(self, folder, pattern="frame_{:06d}.png", size=None):
+        import tempfile
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
             raise ArgumentError(f"{self.folder}: exists and is not a folder")
-        self.folder.mkdir(parents=True, exist_ok=True)
         # Frames of an earlier, longer render would silently remain beside the new ones; refuse
         # rather than delete files the user may want.
-        stale = sorted(self.folder.glob(pattern.split("{")[0] + "*" + Path(pattern).suffix))
-        if stale:
-            raise ArgumentError(f"{self.folder}: already holds {len(stale)} frame file(s) such as "
-                              f"{stale[0].name}; render into an empty or new folder")
+        if self.folder.is_dir():
+            stale = sorted(self.folder.glob(pattern.split("{")[0] + "*" + Path(pattern).suffix))
+            if stale:
+                raise ArgumentError(f"{self.folder}: already holds {len(stale)} frame file(s) "
+                                    f"such as {stale[0].name}; render into an empty or new folder")
+        parent = self.folder.resolve().parent
+        parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.folder.resolve().name}.", suffix=".tmp",
+                                          dir=parent))
         self.pattern, self.size = pattern, size
         self.n_frames = 0
         self.paths = []
+        self._done = False
 
     def write(self, image) -> None:
         img = check_frame(image, self.size)
-        path = self.folder / self.pattern.format(self.n_frames)
-        write_png(img, path)
-        self.paths.append(path)
+        name = self.pattern.format(self.n_frames)
+        write_png(img, self._tmp / name)
+        self.paths.append(self.folder / name)
         self.n_frames += 1
+
+    def close(self) -> None:
+        """Put the frames in place (once)."""
+        if self._done:
+            return
+        if _files.terminated_by is not None:
+            self.abort()
+            stop_if_terminated()
+        self._done = True
+        try:
+            if not self.folder.exists():
+                os.replace(self._tmp, self.folder)     # the whole render appears at once
+                return
+            for path in self.paths:
+                os.replace(self._tmp / path.name, path)
+            self._tmp.rmdir()
+        except BaseException:
+            self._remove()
+            raise
+
+    def abort(self) -> None:
+        """Remove the frames written so far; ``folder`` is left as it was."""
+        if self._done:
+            return
+        self._done = True
+        self._remove()
+
+    def _remove(self) -> None:
+        import shutil
+        shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 class GifWriter(FrameWriter):
