@@ -91,7 +91,8 @@ def open_speech(source):
     return f
 
 
-def check_samples(samples, *, source="<audio>", clip_warning: bool = True) -> np.ndarray:
+def check_samples(samples, *, source="<audio>", clip_warning: bool = True, offset: int = 0,
+                  rate=None) -> np.ndarray:
     """Validate a mono signal: finite, non-empty; warn when clipped or beyond full scale.
 
     Parameters
@@ -101,6 +102,11 @@ def check_samples(samples, *, source="<audio>", clip_warning: bool = True) -> np
     clip_warning : bool
         Warn about clipping / samples beyond full scale here (the streaming estimator passes
         False and warns once for the whole stream, see ``ClipCounter``).
+    offset : int
+        Index of ``samples[0]`` in the whole signal (a block read from a file), so that a
+        message names the sample of the file, not of the block.
+    rate : int, optional
+        Sample rate in Hz; the message then gives the time as well.
 
     Returns
     -------
@@ -121,9 +127,11 @@ def check_samples(samples, *, source="<audio>", clip_warning: bool = True) -> np
         return x
     bad = ~np.isfinite(x)
     if bad.any():
-        first = int(np.argmax(bad))
-        raise FapkitError(f"{source}: {int(bad.sum())} samples are NaN or infinite (first at "
-                          f"sample {first}); expected finite samples")
+        first = int(offset) + int(np.argmax(bad))
+        when = f", {first / rate:.3f} s" if rate else ""
+        what = "samples are" if bad.sum() > 1 else "sample is"
+        raise FapkitError(f"{source}: {int(bad.sum())} {what} NaN or infinite (first at "
+                          f"sample {first}{when}); expected finite samples")
     if clip_warning:
         c = ClipCounter(source)
         c.add(x, peak)

@@ -158,7 +158,8 @@ class SpeechToFap:
             x = audio_io.mix_to_mono(x, source="SpeechToFap.feed")
         if x.size == 0:
             return np.zeros(0, np.float32)
-        x = audio.check_samples(x, source=self._source, clip_warning=False)
+        x = audio.check_samples(x, source=self._source, clip_warning=False, offset=self._clips.n,
+                                rate=self.rate)
         self._clips.add(x)
         if self._clips.n >= self.rate:          # judge clipping over at least a second
             self._clips.report(stacklevel=4)

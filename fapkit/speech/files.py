@@ -82,6 +82,7 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
     with f:
         est = SpeechToFap(weights, fps, visemes, rate)
         step = int(READ_SECONDS * rate)
+        done = 0                                # samples read so far
         bar = tqdm(total=f.frames / rate, unit="s", unit_scale=False, disable=not progress,
                    desc="speech2fap", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s audio")
         try:
@@ -91,6 +92,10 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
                     break
                 # mixed down here, not by audio.mix_to_mono: _open warned once for the file
                 mono = block.mean(axis=1, dtype=np.float32) if block.shape[1] > 1 else block[:, 0]
+                # Checked here so that a bad sample is named by file, sample and time.
+                audio.check_samples(mono, source=source_name(path), clip_warning=False,
+                                    offset=done, rate=rate)
+                done += len(mono)
                 part = est.feed_arrays(mono)
                 bar.update(len(block) / rate)
                 if len(part[0]):

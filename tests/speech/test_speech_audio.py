@@ -101,3 +101,33 @@ def test_integer_and_2d_refused():
         audio.check_samples(np.zeros(100, np.int16))
     with pytest.raises(FapkitError, match="expected mono"):
         audio.check_samples(np.zeros((100, 2), np.float32))
+
+
+def test_nan_is_reported_by_file_absolute_sample_and_time(tmp_path, capsys):
+    # issue 12 item 8: the file is read in blocks of READ_SECONDS; the message used to count
+    # from the start of the block and name "SpeechToFap" instead of the file.
+    import soundfile as sf
+
+    from fapkit.cli.main import main
+    x = (0.1 * np.sin(np.arange(200000) / 9)).astype(np.float32)
+    x[170000] = np.nan
+    x[180000] = np.inf
+    path = tmp_path / "nan.wav"
+    sf.write(path, x, 16000, subtype="FLOAT")
+    assert main(["speech2fap", str(path), "-o", str(tmp_path / "o.fap"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"fapkit: error: {path}: 2 samples are NaN or infinite (first at sample 170000, "
+                   "10.625 s); expected finite samples\n")
+    assert not (tmp_path / "o.fap").exists()
+
+
+def test_nan_in_a_later_chunk_is_counted_from_the_first_chunk():
+    from fapkit.errors import FapkitError
+    from fapkit.speech.estimator import SpeechToFap
+    est = SpeechToFap(fps=30, rate=16000)
+    est.feed(np.zeros(16000, np.float32))
+    bad = np.zeros(8000, np.float32)
+    bad[4000] = np.nan
+    with pytest.raises(FapkitError, match=r"1 sample is NaN or infinite \(first at sample 20000, "
+                                          r"1.250 s\)"):
+        est.feed(bad)
