@@ -2,6 +2,7 @@
 (the paper's section 3)."""
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from ..errors import ArgumentError
@@ -83,7 +84,8 @@ def run(args) -> int:
                                t1=args.t1, t2=args.t2, window=args.window, min_pixels=args.min_pixels,
                                tolerance=args.tolerance, linear=args.linear, exact=args.exact,
                                predict=not args.no_predict,
-                               progress=not args.quiet,
+                               # the bar only on a terminal (render does the same)
+                               progress=not args.quiet and sys.stderr.isatty(),
                                keep_results=False)
     seq.name = Path(args.input).stem
     fio.write(seq, args.output)
@@ -95,5 +97,6 @@ def run(args) -> int:
         s = diag.summary()
         print(f"{args.input} -> {args.output}: {s['frames']} frames, {s['mean_iterations']:.2f} iterations "
               f"per frame (max {s['max_iterations']}), residual {s['mean_residual_px']:.2f} px, "
-              f"{s['frames_with_lost_markers']} frames with lost markers; side file {side}")
+              f"{s['frames_with_lost_markers']} frames with lost markers, {s['held_frames']} held; "
+              f"side file {side}")
     return 0

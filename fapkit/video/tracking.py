@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import spec
-from ..errors import DecodeError
+from ..errors import DecodeError, MarkerWarning
 from ..stream import FapSequence
 from . import markers as mk
 from .estimate import DEFAULT_FAPS, Estimator, FrameEstimate, HeadState, MarkerModel, orthonormalize
@@ -32,11 +32,22 @@ class FrameResult:
     detections : markers.Detections
     estimate : FrameEstimate
     predicted : ndarray, float64 (m, 2), pixels: window centres
+    held : bool
+        Too few markers were found to estimate the frame (``markers_needed``): ``estimate``
+        holds the previous frame's state, with no marker used.
     """
 
     detections: mk.Detections
     estimate: FrameEstimate
     predicted: np.ndarray
+    held: bool = False
+
+
+def markers_needed(model) -> int:
+    """Fewest markers a frame must show to be estimated: more equations (two per marker) than
+    unknowns (6 pose parameters and one per FAP), so the fit has a residual to judge it by,
+    and never fewer than 4. A frame with fewer is held (random noise finds 0 or 1)."""
+    return max(4, (6 + len(model.faps)) // 2 + 1)
 
 
 @dataclass
@@ -56,6 +67,7 @@ class VideoDiagnostics:
     thresholds : (float, float): T1, T2 of eq. (1) used
     camera : Camera used (with the reference pose)
     fps : float
+    held : ndarray, bool (n,): frames not estimated for want of markers (state held)
     """
 
     marker_names: list
@@ -71,6 +83,11 @@ class VideoDiagnostics:
     camera: object = None
     fps: float = 25.0
     faps: tuple = field(default_factory=tuple)
+    held: np.ndarray = None
+
+    def __post_init__(self):
+        if self.held is None:
+            self.held = np.zeros(len(self.iterations), bool)
 
     @property
     def mean_iterations(self) -> float:
@@ -88,19 +105,22 @@ class VideoDiagnostics:
                 "not_converged": int((~self.converged).sum()),
                 "mean_residual_px": float(np.nanmean(self.residual_rms)) if len(self.iterations) else float("nan"),
                 "frames_with_lost_markers": int(bad.any(axis=1).sum()),
-                "marker_losses": int(bad.sum()), "thresholds": list(self.thresholds)}
+                "marker_losses": int(bad.sum()), "held_frames": int(self.held.sum()),
+                "thresholds": list(self.thresholds)}
 
     def write_csv(self, path) -> None:
-        """Per-frame side file: frame, translation (mm), iterations, residuals, lost markers."""
+        """Per-frame side file: frame, translation (mm), iterations, residuals, lost markers,
+        and ``held`` (1: too few markers, the frame's pose and FAPs are the previous frame's)."""
         from .._files import atomic_output
         with atomic_output(path, "w") as f:
             f.write("frame,tx_mm,ty_mm,tz_mm,iterations,converged,residual_rms_px,residual_max_px,"
-                    "markers_used,not_used\n")
+                    "markers_used,not_used,held\n")
             for i in range(len(self.iterations)):
                 t = self.translation[i]
                 f.write(f"{i},{t[0]:.4f},{t[1]:.4f},{t[2]:.4f},{int(self.iterations[i])},"
                         f"{int(self.converged[i])},{self.residual_rms[i]:.4f},{self.residual_max[i]:.4f},"
-                        f"{int((self.status[i] == mk.FOUND).sum())},{';'.join(self.lost_markers(i))}\n")
+                        f"{int((self.status[i] == mk.FOUND).sum())},{';'.join(self.lost_markers(i))},"
+                        f"{int(self.held[i])}\n")
 
 
 def read_translation_csv(path) -> np.ndarray:
@@ -181,6 +201,7 @@ class Tracker:
         self.estimator_options = dict(estimator_options or {})
         self.predict = bool(predict)
         self.estimator = None
+        self.needed = markers_needed(model)
         self.state = None
         self._prev_state = None  # the frame before the previous one, for the prediction
         self._history = []       # [detected - re-projected (m, 2)] of the last frame, NaN = not used
@@ -234,9 +255,10 @@ class Tracker:
                 break
             s, R2, t2 = _fit_similarity(pred[ok], blobs.centers[assign[ok]])
         ok = assign >= 0
-        if ok.sum() < 4:
+        if ok.sum() < self.needed:
             raise DecodeError(f"first frame: could not tell which of the {len(blobs)} regions are the "
-                              f"{m} markers (only {int(ok.sum())} matched the projected layout)")
+                              f"{m} markers (only {int(ok.sum())} matched the projected layout; at "
+                              f"least {self.needed} are needed)")
         uv = np.full((m, 2), np.nan)
         uv[ok] = blobs.centers[assign[ok]]
         # 3D: pose and FAPs from the neutral start (many iterations allowed: a first frame may be
@@ -278,6 +300,15 @@ class Tracker:
 
     def _track(self, image, centres, max_iterations=None) -> FrameResult:
         det = mk.detect_in_windows(image, centres, self.window, self.t1, self.t2, self.min_pixels)
+        if det.valid.sum() < self.needed:
+            # Not enough to measure: an estimate from 0 or 3 markers is confident garbage. Hold
+            # the last state, forget the velocity and search next where the model puts them.
+            m = self.model.n_markers
+            fe = FrameEstimate(self.state, 0, False, np.full(m, np.nan), np.zeros(m, bool),
+                               self.estimator.project(self.state)[0])
+            self._prev_state = None
+            self._history = []
+            return FrameResult(det, fe, centres, held=True)
         start = self._start_state() if max_iterations is None else self.state
         fe = self.estimator.solve(det.uv, det.valid, start, max_iterations, anchor=self.state)
         r = fe.residual
@@ -402,7 +433,18 @@ def estimate_video(path_or_frames, camera=None, *, fps=None, head=None, layout=N
         it = tqdm(it, total=meta.get("frames"), unit="frame", desc="video2fap")
     for img in it:
         results.append(tracker.step(img))
-    return _collect(results, tracker, fps, keep_results)
+    seq, diag = _collect(results, tracker, fps, keep_results)
+    n, held = len(results), int(diag.held.sum())
+    source = meta.get("source", "video")
+    what = (f"{held} of {n} frames show fewer than {tracker.needed} of the {model.n_markers} "
+            "markers")
+    if held * 2 > n:
+        raise DecodeError(f"{source}: {what} and cannot be measured; is this a video of the "
+                          "face with green markers, and are the thresholds T1, T2 right?")
+    if held:
+        warnings.warn(MarkerWarning(f"{source}: {what}; their pose and FAPs are held from the "
+                                    "frame before and marked held in the side file"), stacklevel=2)
+    return seq, diag
 
 
 def _chain(first, rest):
@@ -435,7 +477,8 @@ def _collect(results, tracker, fps, keep_results=False):
         np.stack([r.detections.status for r in results]) if n else np.zeros((0, m), np.int8),
         np.stack([r.detections.uv for r in results]) if n else np.zeros((0, m, 2)),
         np.stack([r.estimate.projected for r in results]) if n else np.zeros((0, m, 2)),
-        (float(tracker.t1 or 0), float(tracker.t2 or 0)), tracker.camera, float(fps), model.faps)
+        (float(tracker.t1 or 0), float(tracker.t2 or 0)), tracker.camera, float(fps), model.faps,
+        np.array([r.held for r in results], bool))
     if keep_results:
         diag.results = results
     return seq, diag

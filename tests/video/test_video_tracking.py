@@ -119,3 +119,58 @@ def test_orthonormalize():
     noisy = R + 1e-6 * np.random.default_rng(0).normal(size=(3, 3))
     Q = orthonormalize(noisy)
     assert np.allclose(Q @ Q.T, np.eye(3), atol=1e-14) and np.abs(Q - R).max() < 1e-5
+
+
+# ---------------------------------------------------- frames that cannot be measured (issue 12)
+
+def test_frames_with_too_few_markers_are_held_flagged_and_counted(tmp_path, model, camera):
+    import warnings
+    states = _states(16)
+    drop = {i: list(range(model.n_markers)) for i in (6, 7, 8)}   # frames 6..8: no marker
+    frames, _ = _frames(model, camera, states, drop=drop)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        seq, diag = estimate_video(frames, camera, model=model)
+    found = [str(w.message) for w in caught if issubclass(w.category, mk.MarkerWarning)]
+    assert found == [f"<frames>: 3 of 16 frames show fewer than 6 of the {model.n_markers} "
+                     "markers; their pose and FAPs are held from the frame before and marked held "
+                     "in the side file"]
+    assert diag.held.tolist() == [i in drop for i in range(16)]
+    assert (seq.values[6:9] == seq.values[5]).all()               # held, not estimated
+    assert (diag.iterations[6:9] == 0).all() and diag.summary()["held_frames"] == 3
+    truth = np.array([s.a for s in states])
+    assert np.abs(seq.values[10:, [2, 5, 6, 11, 12]] - truth[10:]).max() < 4.0   # found again
+    diag.write_csv(tmp_path / "s.csv")
+    rows = (tmp_path / "s.csv").read_text().splitlines()
+    assert rows[0].endswith(",held") and rows[7].endswith(",1") and rows[5].endswith(",0")
+
+
+def test_a_random_noise_video_is_refused_with_one_line(model, camera):
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (288, 352, 3), dtype=np.uint8) for _ in range(8)]
+    # (the generic head's 22 markers: noise matches 11 of them in the first frame, 0 to 3 later)
+    with pytest.raises(FapkitError, match=r"^<frames>: 7 of 8 frames show fewer than 6 of the 22 "
+                                          r"markers and cannot be measured; is this a video") as e:
+        estimate_video(frames)
+    assert "\n" not in str(e.value)
+
+
+def test_video2fap_progress_bar_only_on_a_terminal(tmp_path, model, camera, capsys, monkeypatch):
+    from fapkit.cli.main import main
+    from fapkit.render.writers import write_png
+    frames, _ = _frames(model, camera, _states(3))
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i, f in enumerate(frames):
+        write_png(f, folder / f"frame_{i:06d}.png")
+    import fapkit.video.tracking as tracking
+    seen = {}
+    real = tracking.estimate_video
+
+    def spy(*a, **kw):
+        seen["progress"] = kw.get("progress")
+        raise FapkitError("stop here")
+    monkeypatch.setattr(tracking, "estimate_video", spy)
+    assert main(["video2fap", str(folder), "-o", str(tmp_path / "o.fap")]) == 2
+    assert seen["progress"] is False                       # stderr is not a terminal here
+    assert real is not spy
