@@ -153,10 +153,13 @@ def check_output(path) -> None:
                                  str(path))
 
 
-def _name_the_output(exc: OSError, path: Path, direct: bool = False) -> OSError:
+def _name_the_output(exc: OSError, path: Path, direct: bool = False, tmp=None) -> OSError:
     """The error to raise for a failed write to ``path``: a full disk says only "No space left
-    on device", so say which file did not fit; any other error as it is. ``direct``: the write
+    on device", so say which file did not fit; an error naming the temporary file ``tmp``
+    (a failed rename) names ``path`` instead; any other error as it is. ``direct``: the write
     went to a device in place, so part of it may have been written."""
+    if tmp is not None and exc.filename is not None and str(exc.filename) == str(tmp):
+        return type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()}", str(path))
     if exc.filename is None and exc.errno in _WRITE_ERRNOS:
         what = "" if direct else " (nothing was written)"
         return type(exc)(exc.errno, f"cannot write: {(exc.strerror or '').lower()}{what}",
@@ -229,7 +232,7 @@ class AtomicFile:
                 os.replace(self._tmp, self._target)
         except OSError as exc:
             self._remove()
-            named = _name_the_output(exc, self.path, self.direct)
+            named = _name_the_output(exc, self.path, self.direct, self._tmp)
             if named is exc:
                 raise
             raise named from exc
@@ -261,7 +264,7 @@ class AtomicFile:
             return False
         self.discard()
         if isinstance(exc, OSError):
-            named = _name_the_output(exc, self.path, self.direct)
+            named = _name_the_output(exc, self.path, self.direct, self._tmp)
             if named is not exc:
                 raise named from exc
         return False

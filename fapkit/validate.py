@@ -106,6 +106,10 @@ def _first_rows(bad: np.ndarray):
         yield int(k), int(rows[0]), len(rows)
 
 
+#: A skip of frame numbers longer than this (at the stream's rate) is warned about.
+LONG_GAP_SECONDS = 60.0
+
+
 def _check_timing(seq):
     out = []
     if not np.isfinite(seq.fps) or seq.fps <= 0:
@@ -128,6 +132,17 @@ def _check_timing(seq):
             i = int(gaps[0]) + 1
             out.append(Finding(INFO, int(fn[i]), None,
                                f"frame numbers skip from {fn[i - 1]} to {fn[i]}", count=len(gaps)))
+        # Skipped frames are held, which is ordinary; a skip of minutes is more likely a broken
+        # frame number (a player or renderer would hold one frame that long).
+        if np.isfinite(seq.fps) and seq.fps > 0:
+            long = np.flatnonzero(steps - 1 > LONG_GAP_SECONDS * seq.fps)
+            if len(long):
+                i = int(long[0]) + 1
+                gap = int(steps[i - 1]) - 1
+                out.append(Finding(WARNING, int(fn[i]), None,
+                                   f"frame numbers jump from {fn[i - 1]} to {fn[i]}: {gap} frames "
+                                   f"({gap / seq.fps:.4g} s) are held; is the frame number right?",
+                                   count=len(long)))
     else:
         out.append(Finding(WARNING, None, None, "the stream has no frames"))
     return out

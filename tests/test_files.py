@@ -190,3 +190,17 @@ def test_a_socket_is_refused_with_one_line(tmp_path):
         assert os.path.exists(path) and not path.is_file()
     finally:
         sock.close()
+
+
+def test_a_failed_rename_names_the_target_not_the_temporary_file(tmp_path, monkeypatch):
+    import os
+    out = tmp_path / "x.fba"
+
+    def busy(src, dst):
+        raise OSError(errno.EBUSY, "Device or resource busy", src, dst)
+    monkeypatch.setattr(os, "replace", busy)
+    with pytest.raises(OSError) as info:
+        with _files.atomic_output(out) as f:
+            f.write(b"x")
+    assert info.value.filename == str(out) and info.value.filename2 is None
+    assert ".tmp" not in str(info.value) and leftovers(tmp_path) == []

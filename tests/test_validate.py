@@ -119,3 +119,15 @@ def test_corpus_validates_with_only_the_known_metaface_errors():
     # MetaFace writes expression intensities of -1 in frames 615.. (4 frames); nothing else is wrong.
     assert errors == {"simonbeard_metaface__FestivalNLP_data_th-example.fap": [
         (615, 2, "expression_intensity1", 4), (615, 2, "expression_intensity2", 4)]}
+
+
+def test_a_gap_of_millions_of_frames_is_a_warning():
+    # issue 12 item 10: the text reader warns on such jumps; validate said only INFO
+    seq = FapSequence.from_tracks({"open_jaw": [1, 2, 3]}, fps=25,
+                                  frame_numbers=[0, 1, 9_000_002])
+    found = [f for f in validate(seq) if f.severity == WARNING and "jump" in f.message]
+    assert len(found) == 1 and found[0].frame == 9_000_002
+    assert found[0].message == ("frame numbers jump from 1 to 9000002: 9000000 frames (3.6e+05 s) "
+                                "are held; is the frame number right?")
+    short = FapSequence.from_tracks({"open_jaw": [1, 2]}, fps=25, frame_numbers=[0, 100])
+    assert not [f for f in validate(short) if f.severity == WARNING]

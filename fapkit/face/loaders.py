@@ -127,6 +127,11 @@ def _read_mesh(path):
         raise MissingDependencyError("trimesh", "all", "reading meshes") from None
     try:
         loaded = trimesh.load(str(path), process=False)
+    except ImportError as exc:
+        # trimesh reaches for an optional text-encoding detector (charset_normalizer) only
+        # when a text mesh is not UTF-8: the file is the problem, not a missing package.
+        raise FaceModelError(f"{path}: trimesh cannot read this mesh (it is not UTF-8 text; is "
+                             f"it a {Path(path).suffix or 'mesh'} file?)") from exc
     except Exception as exc:  # trimesh raises many kinds
         raise FaceModelError(f"{path}: trimesh cannot read this mesh ({exc})") from exc
     if isinstance(loaded, trimesh.Scene):
@@ -231,6 +236,11 @@ def load_head(path, feature_points=None, name=None) -> HeadModel:
         C, uv, tex, offsets = None, None, None, {path.name: 0}
     else:
         V, F, C, uv, tex, offsets = _read_mesh(path)
+    bad = ~np.isfinite(np.asarray(V, np.float64)).all(axis=1)
+    if bad.any():
+        raise FaceModelError(f"{path}: {int(bad.sum())} of {len(V)} vertices have coordinates that "
+                             f"are not finite numbers (first: vertex {int(np.argmax(bad))}); "
+                             "expected finite coordinates")
     fps = _feature_points(feature_points, path)
     fp_vertex = {}
     warned_single = False

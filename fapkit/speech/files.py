@@ -36,7 +36,8 @@ def _open(path):
         if f.channels > 1:
             warnings.warn(f"{path}: {f.channels} channels mixed down to mono by averaging",
                           AudioWarning, stacklevel=3)
-        if rate != audio.TARGET_RATE:
+        # (an uncommon rate's warning already says it is resampled: one line, not two)
+        if rate != audio.TARGET_RATE and rate in audio.COMMON_RATES:
             warnings.warn(f"{path}: resampled from {rate} Hz to {audio.TARGET_RATE} Hz",
                           AudioWarning, stacklevel=3)
     except BaseException:
@@ -80,7 +81,10 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
     name = _name(path)
     n = 0
     with f:
-        est = SpeechToFap(weights, fps, visemes, rate)
+        with warnings.catch_warnings():
+            # _open has warned about the rate, naming the file; the estimator would again
+            warnings.simplefilter("ignore", AudioWarning)
+            est = SpeechToFap(weights, fps, visemes, rate)
         step = int(READ_SECONDS * rate)
         done = 0                                # samples read so far
         bar = tqdm(total=f.frames / rate, unit="s", unit_scale=False, disable=not progress,

@@ -232,3 +232,31 @@ def test_missing_mesh_file_is_named(tmp_path):
     _, pts, _ = sphere_head()
     with pytest.raises(FaceModelError, match="nope.obj: no such mesh file"):
         load_head(tmp_path / "nope.obj", feature_points=pts)
+
+
+# ---------------------------------------------------------------------- issue 12, item 10
+
+def test_a_non_utf8_mesh_is_not_reported_as_a_missing_module(tmp_path):
+    path = tmp_path / "garbage.obj"
+    path.write_bytes(bytes(range(128, 256)) * 30)
+    with pytest.raises(FaceModelError) as e:
+        load_head(path)
+    msg = str(e.value)
+    assert msg.startswith(f"{path}: trimesh cannot read this mesh")
+    assert "module" not in msg.lower() and "charset" not in msg
+
+
+def test_a_mesh_with_non_finite_vertices_is_refused_naming_the_file(tmp_path, capsys):
+    from fapkit.cli.main import main
+    m, pts, idx = sphere_head()
+    m.vertices[:] = np.nan
+    path = tmp_path / "nan.obj"
+    m.export(path)
+    write_feature_points(FeaturePointSet.from_points({}, vertex_indices=idx), tmp_path / "nan.fpt")
+    with pytest.raises(FaceModelError, match=rf"nan.obj: {len(m.vertices)} of {len(m.vertices)} "
+                                             r"vertices have coordinates that are not finite "
+                                             r"numbers \(first: vertex 0\)"):
+        load_head(path)
+    assert main(["face", "info", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"fapkit: error: {path}: ") and err.count("\n") == 1

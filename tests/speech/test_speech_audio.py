@@ -131,3 +131,15 @@ def test_nan_in_a_later_chunk_is_counted_from_the_first_chunk():
     with pytest.raises(FapkitError, match=r"1 sample is NaN or infinite \(first at sample 20000, "
                                           r"1.250 s\)"):
         est.feed(bad)
+
+
+def test_an_uncommon_rate_is_warned_about_once(tmp_path, capsys):
+    from fapkit.cli.main import main
+    x = (0.1 * np.sin(np.arange(44101) / 9)).astype(np.float32)
+    path = tmp_path / "odd.wav"
+    sf.write(path, x, 44101)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["speech2fap", str(path), "-o", str(tmp_path / "o.fap"), "--quiet"]) == 0
+    assert [str(w.message) for w in caught] == [f"{path}: uncommon sample rate 44101 Hz; "
+                                                "resampled to 16000 Hz"]
