@@ -80,7 +80,8 @@ class FapSequence:
             if not np.all(np.isfinite(values[mask])):
                 raise ArgumentError("values must be finite")
             values = np.rint(values)
-        values = np.where(mask, values, 0).astype(np.int32)
+        # (np.where makes the one copy; astype must not make a second of a large stream)
+        values = np.where(mask, values, 0).astype(np.int32, copy=False)
         values[:, :2] = 0
         self.fps = float(fps)
         self.frame_numbers = frame_numbers
@@ -97,7 +98,7 @@ class FapSequence:
         arr = np.asarray(arr)
         if arr.shape != (n, width):
             raise ArgumentError(f"{what} must have shape ({n}, {width}), got {arr.shape}")
-        return np.where(present[:, None], arr, 0).astype(np.int32)
+        return np.where(present[:, None], arr, 0).astype(np.int32, copy=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod

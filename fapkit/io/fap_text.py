@@ -194,6 +194,8 @@ def decode_fap_text(data, source: str = "<bytes>", *, fps: float | None = None) 
         fps_read = float(fps) if fps is not None else DEFAULT_FPS
 
     mask_lines, value_lines, mask_nos, value_nos = _split_records(lines, data_rows, source, warn)
+    # The records hold what is still needed: let the file's text and the other lines go.
+    del lines, raw, data, keep, data_rows
     seq = _decode_records(mask_lines, value_lines, mask_nos, value_nos, fps_read, name, source, warn)
     if nframes is not None and nframes != len(seq):
         warn("nframes", first + 1, f"the header says {nframes} frames but the file holds "
@@ -336,8 +338,9 @@ def _split_records(lines, rows, source, warn):
         one_record = record_ok and not pair_ok
     if not one_record:
         mask_rows, value_rows = rows[0::2], rows[1::2]
+        # Line numbers as arrays: a list of a million Python ints costs 36 bytes each.
         return ([lines[i] for i in mask_rows], [lines[i] for i in value_rows],
-                [i + 1 for i in mask_rows], [i + 1 for i in value_rows])
+                np.asarray(mask_rows, np.int64) + 1, np.asarray(value_rows, np.int64) + 1)
     warn("one-record", rows[0] + 1, "mask and values on one line per frame (VREng's transport "
          "form); the canonical form puts them on two lines")
     masks, values = [], []
@@ -349,7 +352,7 @@ def _split_records(lines, rows, source, warn):
                               source=source, line=i + 1)
         masks.append(b" ".join(t[:spec.NUM_FAPS]))
         values.append(b" ".join(t[spec.NUM_FAPS:]))
-    nos = [i + 1 for i in rows]
+    nos = np.asarray(rows, np.int64) + 1
     return masks, values, nos, nos
 
 
@@ -434,11 +437,14 @@ def _decode_records(mask_lines, value_lines, mask_nos, value_nos, fps, name, sou
     # Ids are handed out in order of first appearance, so np.unique's order is the id order.
     first_use = np.unique(mask_id, return_index=True)[1]
     masks = _parse_masks(list(distinct), [mask_nos[i] for i in first_use], source, warn)
-    if len(value_lines) < len(mask_lines):
+    n_masks = len(mask_lines)
+    # Each mask line is now an id; the lines themselves (most of the file's bytes) can go. The
+    # list is _split_records's own, made for this call.
+    del distinct
+    mask_lines.clear()
+    if len(value_lines) < n_masks:
         raise DecodeError("the mask line has no value line after it: the file ends (expected "
                           "'frame_number values...')", source=source, line=mask_nos[-1])
-
-    flat, counts, offsets = _tokenise_values(value_lines, value_nos, source, warn)
 
     # Which form each value line has, decided by its token count alone (fap-text-format.md 1.5):
     # FAP 1/2 as 4/6 numbers (standard) or as one number each (Greta); they differ whenever the
@@ -446,8 +452,41 @@ def _decode_records(mask_lines, value_lines, mask_nos, value_nos, fps, name, sou
     n1 = masks[:, 0].astype(np.int64)
     n2 = masks[:, 1].astype(np.int64)
     n_low = masks[:, 2:].sum(axis=1)
-    std = (1 + n_low + NUM_VISEME_FIELDS * n1 + NUM_EXPRESSION_FIELDS * n2)[mask_id]
-    greta = (1 + n_low + n1 + n2)[mask_id]
+    std_of = 1 + n_low + NUM_VISEME_FIELDS * n1 + NUM_EXPRESSION_FIELDS * n2
+    greta_of = 1 + n_low + n1 + n2
+
+    # The value lines are parsed in chunks of rows into the final int32 arrays, so that the
+    # token and scatter tables (int64, several per token) exist for one chunk at a time: the
+    # read peaks at a small multiple of its result, not at 8 times it (issue 12).
+    n = len(value_lines)
+    frame_numbers = np.empty(n, np.int64)
+    values = np.zeros((n, spec.NUM_FAPS), np.int32)
+    viseme = np.empty((n, NUM_VISEME_FIELDS), np.int32)
+    expression = np.empty((n, NUM_EXPRESSION_FIELDS), np.int32)
+    for a in range(0, n, _CHUNK_ROWS) if n else ():
+        b = min(n, a + _CHUNK_ROWS)
+        _decode_chunk(value_lines[a:b], value_nos[a:b], mask_nos[a:b], mask_id[a:b], masks,
+                      std_of, greta_of, source, warn, frame_numbers[a:b], values[a:b],
+                      viseme[a:b], expression[a:b])
+        value_lines[a:b] = [None] * (b - a)          # parsed: let the lines go (a list of ours)
+    m = masks[mask_id]
+    _check_frame_numbers(frame_numbers, value_nos, warn)
+    return FapSequence(fps, frame_numbers, m, values, viseme, expression, name=name)
+
+
+#: Value lines parsed at a time (see ``_decode_records``).
+_CHUNK_ROWS = 1 << 16
+
+
+def _decode_chunk(value_lines, value_nos, mask_nos, mask_id, masks, std_of, greta_of, source,
+                  warn, out_fn, out_values, out_viseme, out_expression) -> None:
+    """Parse consecutive value lines into slices of the result arrays (written in place):
+    ``out_fn`` int64 (k,), ``out_values`` int32 (k, 68), ``out_viseme`` int32 (k, 4),
+    ``out_expression`` int32 (k, 6). ``mask_id`` int64 (k,) indexes ``masks`` bool (u, 68) and
+    the token counts of its two forms, ``std_of`` and ``greta_of`` (u,)."""
+    flat, counts, offsets = _tokenise_values(value_lines, value_nos, source, warn)
+    std = std_of[mask_id]
+    greta = greta_of[mask_id]
     form = np.where(counts == std, 0, np.where(counts == greta, 1, -1))
     bad = np.flatnonzero(form < 0)
     if len(bad):
@@ -491,19 +530,17 @@ def _decode_records(mask_lines, value_lines, mask_nos, value_nos, fps, name, sou
     place[one, e0 + 1:l0] = False
     table = np.zeros(place.shape, np.int64)
     table[place] = flat
-    viseme = table[:, v0:e0]
-    expression = table[:, e0:l0]
-    values = np.zeros((n, spec.NUM_FAPS), np.int64)
-    values[:, 2:] = table[:, l0:]
-    for arr, what in ((values, "value"), (viseme, "viseme field"), (expression, "expression field")):
-        out = (arr < _INT32.min) | (arr > _INT32.max)
+    for part, what in ((table[:, l0:], "value"), (table[:, v0:e0], "viseme field"),
+                       (table[:, e0:l0], "expression field")):
+        out = (part < _INT32.min) | (part > _INT32.max)
         if out.any():
             r = int(np.flatnonzero(out.any(axis=1))[0])
             raise DecodeError(f"a {what} is outside the 32-bit integer range", source=source,
                               line=value_nos[r])
-    _check_frame_numbers(frame_numbers, value_nos, warn)
-    return FapSequence(fps, frame_numbers, m, values.astype(np.int32), viseme.astype(np.int32),
-                       expression.astype(np.int32), name=name)
+    out_fn[:] = frame_numbers
+    out_values[:, 2:] = table[:, l0:]
+    out_viseme[:] = table[:, v0:e0]
+    out_expression[:] = table[:, e0:l0]
 
 
 def _check_frame_numbers(fn: np.ndarray, nos, warn) -> None:

@@ -14,6 +14,7 @@ from fapkit.errors import DecodeError, EncodeError, FormatWarning
 from fapkit.io.fap_text import (DEFAULT_FPS, decode_fap_text, encode_fap_text, read_fap_text,
                                 sniff, write_fap_text)
 from fapkit.stream import FapSequence
+from fapkit.io import fap_text
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "fap_text"
 CORPUS = Path(__file__).resolve().parents[2] / ".." / "shared" / "fap_corpus"
@@ -755,3 +756,65 @@ def test_streaming_writer_errors(tmp_path):
     with pytest.warns(FormatWarning, match="written as 'a_b'"):
         w = FapTextWriter(io.BytesIO(), 25, "a b")
     assert w.name == "a_b"
+
+
+# ------------------------------------------------------- chunked value parsing (issue 12, 11)
+
+def _mixed_stream_text(n=23):
+    """Frames with three masks, FAP 1/2 and low-level FAPs, as canonical text."""
+    rng = np.random.default_rng(5)
+    mask = np.zeros((n, 68), bool)
+    mask[:, 2] = True
+    mask[::3, 0] = True
+    mask[1::3, 1] = True
+    mask[2::4, 30:40] = True
+    values = np.where(mask, rng.integers(-500, 500, (n, 68)), 0)
+    viseme = np.where(mask[:, :1], rng.integers(0, 15, (n, 4)), 0)
+    expression = np.where(mask[:, 1:2], rng.integers(0, 6, (n, 6)), 0)
+    seq = FapSequence(25, np.arange(n), mask, values, viseme, expression, name="mixed")
+    buf = io.BytesIO()
+    write_fap_text(seq, buf)
+    return seq, buf.getvalue()
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 5, 1 << 16])
+def test_chunked_parsing_reads_the_same_stream(monkeypatch, chunk):
+    seq, text = _mixed_stream_text()
+    monkeypatch.setattr(fap_text, "_CHUNK_ROWS", chunk)
+    assert decode_fap_text(text) == seq
+
+
+def test_an_error_in_a_later_chunk_names_its_line(monkeypatch):
+    seq, text = _mixed_stream_text()
+    lines = text.split(b"\n")
+    lines[2 * 17 + 2] += b" 7"                   # frame 17's value line gets one number more
+    monkeypatch.setattr(fap_text, "_CHUNK_ROWS", 4)
+    with pytest.raises(DecodeError, match=r"line 37: the value line has"):
+        decode_fap_text(b"\n".join(lines))
+
+
+def test_reading_peaks_at_a_small_multiple_of_its_arrays(monkeypatch):
+    # The reader held every token and an (n, 77) int64 table at once: about 8 times the arrays
+    # it returns (a 200 MB file peaked at 3.5 GB). Measured with tracemalloc, which sees numpy's
+    # buffers and Python's objects alike; tools/bench_text_memory.py measures the whole process.
+    import tracemalloc
+    n = 40_000
+    t = np.arange(n)
+    src = FapSequence.from_tracks({"open_jaw": 300 * np.sin(t / 4), "lower_t_midlip": t % 50,
+                                   "raise_b_midlip": t % 70}, fps=30, name="big")
+    buf = io.BytesIO()
+    write_fap_text(src, buf)
+    text = buf.getvalue()
+    # chunks much smaller than the stream, as for a large file with the default chunk size
+    monkeypatch.setattr(fap_text, "_CHUNK_ROWS", 2048)
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        seq = decode_fap_text(text)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    arrays = sum(a.nbytes for a in (seq.frame_numbers, seq.mask, seq.values, seq.viseme,
+                                    seq.expression))
+    assert seq == src
+    assert peak < 3 * arrays, (peak / arrays)
