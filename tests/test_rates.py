@@ -78,9 +78,9 @@ def test_reader_warns_outside_the_plausible_range_and_reads(tmp_path, fps_text):
 @pytest.mark.parametrize("fps_text", ["1e308", "1e-308", "5e-324", "2147483648", "1000000"])
 def test_render_refuses_a_stream_rate_outside_its_range(tmp_path, capsys, fps_text):
     path = header_fap(tmp_path, fps_text)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FormatWarning)
+    with warnings.catch_warnings(record=True) as caught:   # (main resets the filters)
         assert main(["render", str(path), "-o", str(tmp_path / "o.gif"), "--quiet"]) == 2
+    assert all(issubclass(w.category, FormatWarning) for w in caught)
     err = capsys.readouterr().err
     assert err.count("fapkit: error:") == 1 and "outside the range of rendering" in err
     assert "choose one with --fps" in err and not (tmp_path / "o.gif").exists()
