@@ -204,3 +204,26 @@ def test_a_failed_rename_names_the_target_not_the_temporary_file(tmp_path, monke
             f.write(b"x")
     assert info.value.filename == str(out) and info.value.filename2 is None
     assert ".tmp" not in str(info.value) and leftovers(tmp_path) == []
+
+
+def test_convert_onto_a_full_device_is_one_line_and_a_link_keeps_pointing(tmp_path, capsys):
+    import os
+    import stat
+
+    import fapkit
+    from fapkit.cli.main import main
+    seq = fapkit.FapSequence.from_tracks({"open_jaw": [1, 2, 3]}, fps=25)
+    src = tmp_path / "in.fap"
+    fapkit.write(seq, src)
+    full = device(tmp_path, "full.fap", 7)
+    assert main(["convert", str(src), str(full)]) == 2
+    assert capsys.readouterr().err == (f"fapkit: error: {full}: cannot write: no space left on "
+                                       "device\n")
+    assert stat.S_ISCHR(os.stat(full).st_mode)
+    os.unlink(full)
+    (tmp_path / "sub").mkdir()
+    link = tmp_path / "out.fap"
+    link.symlink_to(tmp_path / "sub" / "real.fap")
+    assert main(["convert", str(src), str(link)]) == 0
+    assert link.is_symlink() and (tmp_path / "sub" / "real.fap").read_bytes() == src.read_bytes()
+    assert leftovers(tmp_path) == [] and leftovers(tmp_path / "sub") == []
