@@ -56,7 +56,7 @@ class SpeechToFap:
                  pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
                  pause_tau: float = postprocess.PAUSE_TAU):
         self.net = load_network(weights)
-        self.fps = float(fps)
+        self.fps = audio.check_speech_fps(fps)
         self.visemes = bool(visemes)
         self.rate = audio.check_speech_rate(rate, source="SpeechToFap")
         self.resampler = audio_io.StreamResampler(self.rate, audio.TARGET_RATE)
@@ -158,7 +158,8 @@ class SpeechToFap:
             x = audio_io.mix_to_mono(x, source="SpeechToFap.feed")
         if x.size == 0:
             return np.zeros(0, np.float32)
-        x = audio.check_samples(x, source=self._source, clip_warning=False)
+        x = audio.check_samples(x, source=self._source, clip_warning=False, offset=self._clips.n,
+                                rate=self.rate)
         self._clips.add(x)
         if self._clips.n >= self.rate:          # judge clipping over at least a second
             self._clips.report(stacklevel=4)
