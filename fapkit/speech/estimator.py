@@ -1,7 +1,8 @@
 """The streaming speech-to-FAP estimator (paper sections 4 and 5) and its one-shot wrapper.
 
 Pipeline per block of 1/fps s: resample to 16 kHz (audio.StreamResampler) -> energy and LPC
-(features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
+(features) -> standardise, stack context -> network -> pause decay (pauses from vad.py, or
+the paper's energy rule for the paper's network) -> eq. 9 low-pass ->
 FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
 be fed in chunks of any size and the frames are the same as for one call on the whole signal.
 
@@ -20,6 +21,7 @@ from ..stream import FapFrame, FapSequence
 from . import audio, postprocess, visemes as vis
 from .features import FeatureExtractor
 from .network import OUTPUT_FAPS, load_network
+from .vad import SpeechDetector
 
 
 _EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32), np.zeros((0, 4), np.int32))
@@ -41,7 +43,15 @@ class SpeechToFap:
     rate : int
         Sample rate of the chunks passed to ``feed`` (resampled to 16 kHz).
     pause_floor_db, pause_relative_db, pause_tau : float
-        Pause detector and decay (postprocess.py).
+        Energy pause rule and decay (postprocess.py).
+    pauses : "auto", "vad" or "energy"
+        How pauses are found. "vad": the noise-floor tracker of vad.py (speech vs room
+        noise, hum, breaths, codec artefacts; it decides block ``i`` with block ``i + 1``, so
+        it adds no latency to a network with one block of look-ahead); "energy": the energy
+        rule of the paper (postprocess.detect_pauses: below ``pause_floor_db`` or
+        ``pause_relative_db`` under the running peak). "auto" (default): "vad" for a network
+        with look-ahead (the shipped default), "energy" for one without (the paper's
+        network, kept as the paper and its model card describe it, at one frame of latency).
 
     Examples
     --------
@@ -53,8 +63,13 @@ class SpeechToFap:
     def __init__(self, weights=None, fps=30.0, visemes: bool = True, rate: int = audio.TARGET_RATE,
                  pause_floor_db: float = postprocess.PAUSE_FLOOR_DB,
                  pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
-                 pause_tau: float = postprocess.PAUSE_TAU):
+                 pause_tau: float = postprocess.PAUSE_TAU, pauses: str = "auto"):
         self.net = load_network(weights)
+        if pauses not in ("auto", "vad", "energy"):
+            raise FapkitError(f"SpeechToFap: pauses must be 'auto', 'vad' or 'energy', got {pauses!r}")
+        if pauses == "auto":
+            pauses = "vad" if self.net.future >= 1 else "energy"
+        self.pauses = pauses
         self.fps = float(fps)
         self.visemes = bool(visemes)
         self.rate = audio.check_rate(rate, source="SpeechToFap")
@@ -62,6 +77,9 @@ class SpeechToFap:
         self.fx = FeatureExtractor(self.fps, audio.TARGET_RATE)
         self.pause_floor_db, self.pause_relative_db = pause_floor_db, pause_relative_db
         self.decay = postprocess.PauseDecay(postprocess.decay_factor(self.fps, pause_tau))
+        # look-ahead 1 when the network waits for the next block anyway (no added latency)
+        self._vad = (SpeechDetector(self.fps, lookahead=min(1, self.net.future))
+                     if pauses == "vad" else None)
         k = self.net.n_inputs // (1 + self.net.past + self.net.future)
         self._z = np.zeros((0, k))          # standardised features of blocks _z0 ..
         self._zpause = np.zeros(0, bool)
@@ -97,15 +115,24 @@ class SpeechToFap:
         """Advance the pipeline; returns (frame numbers (k,), FAPU (k, 5) int32, viseme (k, 4))."""
         net, past, future = self.net, self.net.past, self.net.future
         f = self.fx.feed(samples16)
+        if self._vad is not None:
+            # the detector sees every sample (it keeps its own blocks, the same boundaries)
+            speech = self._vad.feed(samples16)
+            if final:
+                speech = np.concatenate([speech, self._vad.flush()])
+            if len(speech):
+                self._zpause = np.concatenate([self._zpause, ~speech])
         if not final and len(f["inputs"]) == 0:
             return _EMPTY
         if len(f["inputs"]):
-            pause = postprocess.detect_pauses(f["energy_db"], f["peak_db"], self.pause_floor_db,
-                                              self.pause_relative_db)
+            if self._vad is None:
+                pause = postprocess.detect_pauses(f["energy_db"], f["peak_db"],
+                                                  self.pause_floor_db, self.pause_relative_db)
+                self._zpause = np.concatenate([self._zpause, pause])
             self._z = np.concatenate([self._z, net.standardise(f[net.feature_key])])
-            self._zpause = np.concatenate([self._zpause, pause])
         n_blocks = self.fx.blocks_done
         upto = n_blocks if final else n_blocks - future
+        upto = min(upto, self._z0 + len(self._zpause))     # blocks with a pause decision
         if upto > self._n_net:
             idx = np.arange(self._n_net, upto)
             X = np.concatenate([self._z[np.clip(idx + off, 0, n_blocks - 1) - self._z0]
