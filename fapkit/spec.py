@@ -114,8 +114,7 @@ class FeaturePoint:
     @property
     def key(self) -> tuple:
         """(group, index) for sorting: 2.10 comes after 2.9."""
-        g, n = self.name.split(".")
-        return (int(g), int(n))
+        return feature_point_key(self.name)
 
 
 @dataclass(frozen=True)
@@ -239,6 +238,16 @@ def feature_points() -> tuple:
     return tuple(_feature_points().values())
 
 
+def feature_point_key(name: str) -> tuple:
+    """Sort key of a feature point name: ``(group, index)`` as ints, so 2.10 comes after 2.9.
+
+    Names that are not "group.index" sort after all others (``(10**6, 0)``), so a file's
+    stray labels can be sorted with the points instead of raising.
+    """
+    group, _, index = str(name).partition(".")
+    return (int(group), int(index)) if group.isdigit() and index.isdigit() else (10 ** 6, 0)
+
+
 def feature_point(name: str) -> FeaturePoint:
     """A feature point by its "group.index" name, e.g. ``feature_point("2.1")``."""
     try:
@@ -311,6 +320,17 @@ def _lookup(table, key, what):
         if row.name.lower() == str(key).lower():
             return row
     raise SpecLookupError(f"no {what} {key!r}: one of {', '.join(r.name for r in table)}")
+
+
+def high_level_field(name: str) -> HighLevelField:
+    """A sub-field of FAP 1 or 2 by its name (``"viseme_blend"``, ``"expression_intensity1"``):
+    its range and coding (spec/high_level_fields.csv)."""
+    for fap_number in (1, 2):
+        for f in high_level_fields(fap_number):
+            if f.name == name:
+                return f
+    names = ", ".join(f.name for k in (1, 2) for f in high_level_fields(k))
+    raise SpecLookupError(f"no high-level field {name!r}: one of {names}")
 
 
 @lru_cache(maxsize=None)

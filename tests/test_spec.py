@@ -98,6 +98,7 @@ def test_every_low_level_fap_is_consistent():
 def test_feature_point_and_fapu_lookups():
     assert spec.feature_point("2.1").description.startswith("bottom of the chin")
     assert sorted(spec.feature_points(), key=lambda p: p.key)[-1].name == "11.6"
+    assert sorted(["2.10", "x", "11.1", "2.9"], key=spec.feature_point_key) == ["2.9", "2.10", "11.1", "x"]
     with pytest.raises(SpecLookupError, match="no feature point '12.1'"):
         spec.feature_point("12.1")
     mns = spec.fapu("mns")
@@ -128,3 +129,11 @@ def test_columns_are_read_only_arrays():
         q[2] = 5
     with pytest.raises(SpecLookupError):
         spec.bound_column("nonsense")
+
+
+def test_high_level_field_by_name():
+    f = spec.high_level_field("viseme_blend")
+    assert (f.fap, f.index, f.min, f.max) == (1, 2, 0, 63)
+    assert spec.high_level_field("expression_intensity2") == spec.high_level_fields(2)[3]
+    with pytest.raises(SpecLookupError, match="no high-level field 'blend'"):
+        spec.high_level_field("blend")

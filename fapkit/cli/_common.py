@@ -29,16 +29,9 @@ def inspect_with_warnings(path):
 
 
 def _read(path, inspect, kw):
-    with fio.registry.open_source(path) as f0:
-        head, f = fio.registry.peek(f0)
-        fmt = fio.detect_format(head, str(path))
-        facts = None
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", FapkitWarning)
-            if inspect and fmt.inspect is not None:
-                seq, facts = fmt.inspect(f, source=str(path))
-            else:
-                seq = fmt.reader(f, source=str(path), **kw)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FapkitWarning)
+        seq, fmt, facts = fio.registry.read_described(path, describe=inspect, **kw)
     messages = [str(w.message) for w in caught if issubclass(w.category, FapkitWarning)]
     for w in caught:  # anything else goes on as usual
         if not issubclass(w.category, FapkitWarning):
@@ -99,7 +92,7 @@ def positive(kind=float, high=None):
 def check_outputs(*paths) -> None:
     """Fail now, naming the file, if an output cannot be written (its folder is missing, it is
     a folder): commands call this before long work, not after it. ``None`` entries are skipped."""
-    from ..io.registry import check_output
+    from .._files import check_output
     for p in paths:
         if p is not None:
             check_output(p)
