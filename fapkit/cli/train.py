@@ -6,11 +6,18 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "train", help="train the speech-to-FAP network (torch; extra 'train')",
         description="Train the 20-15-5 speech-to-FAP network by backpropagation on a corpus "
-                    "made by tools/make_speech_corpus.py (audio + phone-derived FAP targets); "
+                    "made by tools/make_speech_corpus.py (audio + phone-derived FAP targets) "
+                    "or on a folder of recordings (labelled by forced alignment of NAME.txt "
+                    "where it exists, by the phonetic estimator's phone recognition where not); "
                     "split 'train' trains, split 'val' picks the best epoch ('test' for a corpus "
                     "without 'val', with a note). Seeded and reproducible. Needs torch: "
                     "pip install 'fapkit[train]'.")
-    p.add_argument("corpus", help="corpus directory (with corpus.json)")
+    p.add_argument("corpus", help="corpus directory (with corpus.json), or a folder of your own "
+                                  "recordings (optionally with NAME.txt transcripts), labelled "
+                                  "first by the phonetic estimator")
+    p.add_argument("--labels", metavar="DIR", default=None,
+                   help="where the labels of a folder of recordings go (default: "
+                        "FOLDER/fapkit-labels; reused when the recordings did not change)")
     p.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
@@ -38,6 +45,13 @@ def register(subparsers) -> None:
     p.add_argument("--channel-augment", action="store_true",
                    help="pass the gain/noise copy through a random recording channel too "
                         "(spectral tilt, high-pass, low-pass)")
+    p.add_argument("--real-augment", type=int, default=0, metavar="N",
+                   help="N extra copies of each training utterance, each through a random real "
+                        "recording condition (room reverberation, background noise or hum, "
+                        "level -40..0 dBFS, MP3/Opus round trip)")
+    p.add_argument("--bilabial-closure", type=float, default=0.0, metavar="S",
+                   help="store in the weights: at run time open_jaw is scaled by 1 - S x the "
+                        "viseme head's probability of /p b m/ (default 0 = off)")
     p.add_argument("--no-augment", action="store_true",
                    help="no gain/noise, channel or speed augmentation")
     p.set_defaults(func=run)
@@ -61,7 +75,9 @@ def run(args) -> int:
                 seed=args.seed, lr=args.lr, batch=args.batch, augment_data=not args.no_augment,
                 input_kind=args.inputs, viseme_hidden=vis_hidden, speed_perturb=speed,
                 targets=args.targets, silence_weight=args.silence_weight,
-                silence_clean_db=args.silence_clean_db, channel_augment=args.channel_augment)
+                silence_clean_db=args.silence_clean_db, channel_augment=args.channel_augment,
+                real_augment=args.real_augment, bilabial_closure=args.bilabial_closure,
+                labels_dir=args.labels)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "
           f"validation MSE {net.meta['val_mse_halved']:.5f} (halved units)")

@@ -105,3 +105,133 @@ def load_utterance(corpus_dir, entry, fps: float = 30.0, targets: str = "phones"
         raise FapkitError(f"{entry['id']}: {len(tg['fap'])} target frames for "
                           f"{n_blocks(len(x), fps)} blocks of audio")
     return x, tg
+
+
+#: File name endings taken for recordings by ``label_folder`` (what fapkit.audio opens).
+AUDIO_SUFFIXES = (".wav", ".flac", ".ogg", ".oga", ".opus", ".mp3", ".m4a", ".aif", ".aiff")
+
+
+def _teacher():
+    """The phonetic estimator (labels for recordings), imported when first needed."""
+    try:
+        from . import phonetic
+    except ImportError as exc:
+        raise FapkitError("labelling recordings for training needs the phonetic estimator "
+                          f"(fapkit.speech.phonetic, with pocketsphinx): {exc}") from None
+    return phonetic.phonetic_to_fap
+
+
+def frame_targets(seq, n: int, fps: float = 30.0) -> dict:
+    """Training targets (as ``targets_for``) from a labelling FapSequence of ``n`` blocks.
+
+    The FAPs the network estimates (network.OUTPUT_FAPS) are normalised by
+    stream.normalization_scale; held values fill frames the sequence leaves unsent; the viseme
+    is viseme_select1 (``sil`` where FAP 1 is never sent) and silence is the ``sil`` viseme.
+    """
+    from .. import spec
+    from ..stream import normalization_scale
+    from .network import OUTPUT_FAPS
+
+    cols = [spec.fap(k).index for k in OUTPUT_FAPS]
+    held = np.asarray(seq.held(), np.float64)
+    rows = np.clip(np.arange(n), 0, max(len(held) - 1, 0))
+    fap = (held[rows][:, cols] / normalization_scale()[cols]) if len(held) else np.zeros((n, 5))
+    sil = visemes.viseme_number("sil")
+    if len(held) and np.asarray(seq.mask)[:, spec.fap(1).index].any():
+        vis = np.asarray(seq.viseme)[rows, 0].astype(np.int8)
+    else:
+        vis = np.full(n, sil, np.int8)
+    b = features.block_boundaries(0, n, fps, 16000)
+    return {"fap": fap.astype(np.float32), "viseme": vis, "silent": vis == sil,
+            "times": 0.5 * (b[:-1] + b[1:]) / 16000.0, "fps": np.float64(fps)}
+
+
+def label_folder(folder, out_dir, fps: float = 30.0, log=print, labeller=None) -> Path:
+    """Make a training corpus (this module's layout) from a folder of a user's recordings.
+
+    Every audio file of ``folder`` (``AUDIO_SUFFIXES``) is one utterance. Its labels come from
+    the phonetic estimator (``fapkit.speech.phonetic.phonetic_to_fap``): with the transcript in
+    ``<name>.txt`` (UTF-8) next to it, forced alignment of those words; without one, phone
+    recognition (teacher -> student: the network learns to imitate the slower estimator). The
+    corpus goes to ``out_dir``: ``<id>.wav`` (16 kHz, 16-bit), ``<id>.npz`` targets
+    (``frame_targets``) and ``corpus.json``; split ``val`` (picks the epoch) is every tenth
+    recording (the sixth, sixteenth, ...; the last one when there are fewer than ten), the rest
+    ``train``. A folder that already has a ``corpus.json`` is a corpus and is returned as is;
+    an ``out_dir`` made before from the same files (names, sizes, times) is reused.
+
+    Parameters
+    ----------
+    folder, out_dir : str or Path
+    fps : float
+        Frame rate of the targets (the network's blocks).
+    labeller : callable, optional
+        ``(samples16 float32 (n,), 16000, fps=, text=) -> FapSequence``; default the phonetic
+        estimator.
+
+    Returns
+    -------
+    Path
+        The corpus directory.
+    """
+    import soundfile as sf
+
+    from .._files import atomic_output
+
+    folder, out_dir = Path(folder), Path(out_dir)
+    if (folder / "corpus.json").exists():
+        return folder
+    if not folder.is_dir():
+        raise FapkitError(f"{folder}: not a folder of recordings or a corpus")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in AUDIO_SUFFIXES)
+    if len(files) < 2:
+        raise FapkitError(f"{folder}: {len(files)} recording(s) found ({', '.join(AUDIO_SUFFIXES)}); "
+                          "training needs at least 2 (one to choose the epoch on)")
+    stamp = [[p.name, p.stat().st_size, int(p.stat().st_mtime)] for p in files]
+    for p in files:
+        t = p.with_suffix(".txt")
+        if t.exists():
+            stamp.append([t.name, t.stat().st_size, int(t.stat().st_mtime)])
+    index_path = out_dir / "corpus.json"
+    if index_path.exists():
+        try:
+            old = json.loads(index_path.read_text())
+            if old and old[0].get("folder_stamp") == stamp:
+                log(f"labels: reusing {out_dir} ({len(old)} recordings)")
+                return out_dir
+        except (ValueError, KeyError, IndexError):
+            pass
+    label = labeller or _teacher()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    entries = []
+    val = {5 + 10 * k for k in range(len(files) // 10)} if len(files) >= 10 else {len(files) - 1}
+    for i, p in enumerate(files):
+        text = None
+        t = p.with_suffix(".txt")
+        if t.exists():
+            try:
+                text = " ".join(t.read_text(encoding="utf-8").split()) or None
+            except UnicodeDecodeError as exc:
+                raise FapkitError(f"{t}: transcript is not UTF-8 text (byte {exc.start})") from None
+        x = load_wav16(p)
+        n = n_blocks(len(x), fps)
+        if n < 3:
+            log(f"labels: {p.name} skipped (shorter than 3 frames)")
+            continue
+        seq = label(x, 16000, fps=fps, text=text)
+        tg = frame_targets(seq, n, fps)
+        uid = f"{i:05d}_{''.join(c if c.isalnum() else '_' for c in p.stem)[:40]}"
+        with atomic_output(out_dir / f"{uid}.wav") as f:
+            sf.write(f, x, 16000, subtype="PCM_16", format="WAV")
+        with atomic_output(out_dir / f"{uid}.npz") as f:
+            np.savez(f, **tg)
+        entries.append({"id": uid, "voice": "user", "split": "val" if i in val else "train",
+                        "source": p.name, "labels": "alignment" if text else "recognition",
+                        "frames": n, "text": text})
+        log(f"labels: {p.name}: {n} frames, {'forced alignment' if text else 'phone recognition'}")
+    if not any(e["split"] == "val" for e in entries) and len(entries) >= 2:
+        entries[-1]["split"] = "val"
+    if entries:
+        entries[0]["folder_stamp"] = stamp
+    with atomic_output(index_path, "w") as f:
+        f.write(json.dumps(entries, indent=1))
+    return out_dir

@@ -87,6 +87,9 @@ class SpeechToFap:
         self._z0 = 0
         self._n_net = 0                     # frames through the network so far
         self._use_head = self.visemes and self.net.has_viseme_head
+        # /p b m/ jaw closure from the viseme head, when the weights ask for it (their card)
+        self._closure = (float(self.net.meta.get("bilabial_closure") or 0.0)
+                         if self.net.has_viseme_head else 0.0)
         width = len(OUTPUT_FAPS) + (spec.NUM_VISEMES if self._use_head else 0)
         self._p = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _p0 ..
         self._ppause = np.zeros(0, bool)
@@ -135,10 +138,14 @@ class SpeechToFap:
                                 for off in range(-past, future + 1)], axis=1)
             y = net.forward(X)
             pz = self._zpause[idx - self._z0]
+            probs = net.viseme_probabilities(X) if (self._use_head or self._closure) else None
+            if self._closure:
+                y = postprocess.bilabial_closure(y, probs[:, vis.viseme_number("PP")],
+                                                 self._closure)
             p = self.decay.apply(y, pz)
             if self._use_head:
                 # viseme probabilities ride along with the FAPs (filtered by eq. 9 too)
-                p = np.concatenate([p, net.viseme_probabilities(X)], axis=1)
+                p = np.concatenate([p, probs], axis=1)
             if self._first is None:
                 self._first = p[0].copy()
             self._p = np.concatenate([self._p, p])

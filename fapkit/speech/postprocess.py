@@ -6,6 +6,8 @@
    where ``s`` is the last speech block and ``d = exp(-1 / (fps * tau))`` ("the animation
    parameters are slowly decreased to zero", section 5). Written with the exponent from the
    last speech block, so chunked (streaming) and one-shot runs do the same arithmetic.
+   (Before the decay, with weights whose ``meta["bilabial_closure"]`` is set, open_jaw is
+   scaled down where the viseme head says /p b m/: ``bilabial_closure``.)
 3. The low-pass filter ``h = [1/4, 1/2, 1/4]`` (eq. 9) removes the block-to-block jitter of
    the independent per-block estimates; the ends are padded by repeating the first/last frame.
 4. The halved normalised outputs are doubled, limited to each FAP's typical range
@@ -89,6 +91,20 @@ class PauseDecay:
             self.base, self.last = y[j].copy(), self.t + j
         self.t += n
         return out
+
+
+def bilabial_closure(y: np.ndarray, p_pp: np.ndarray, strength: float) -> np.ndarray:
+    """Close the jaw on /p b m/: open_jaw (column 0) times ``clip(1 - strength * p_pp, 0, 1)``.
+
+    The five FAPs of the paper cannot press the lips together; on the head the lips close
+    when the jaw is nearly shut and FAP 1 says PP (whose target presses them). So where the
+    viseme head gives PP a probability ``p_pp``, the jaw is brought towards closed.
+
+    y : float (n, 5) network outputs; p_pp : float (n,) in [0, 1]. Returns float64 (n, 5).
+    """
+    out = np.array(y, np.float64, copy=True)
+    out[:, 0] *= np.clip(1.0 - float(strength) * np.asarray(p_pp, np.float64), 0.0, 1.0)
+    return out
 
 
 def lowpass(p: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:

@@ -166,3 +166,147 @@ def test_train_cli_channel_augment_is_recorded(tmp_path):
     assert main(["train", str(tmp_path / "c"), "-o", str(out), "--epochs", "1", "--hidden", "4,3",
                  "--viseme-hidden", "", "--speed-perturb", "", "--channel-augment"]) == 0
     assert load_network(out).meta["channel_augment"] is True
+
+
+# ---------------------------------------------------------------- real recording conditions
+def test_recording_condition_is_seeded_and_keeps_length_and_range():
+    from fapkit.speech.train import recording_condition
+
+    x = _tone_bursts()
+    a = recording_condition(x, np.random.default_rng(0))
+    b = recording_condition(x, np.random.default_rng(0))
+    assert a.dtype == np.float32 and len(a) == len(x)
+    assert np.array_equal(a, b)
+    assert np.max(np.abs(a)) <= 1.0
+    # a steady background fills the pauses (the digital silence of the clean clip is gone)
+    assert np.mean(np.abs(a[:4000])) > 0
+
+
+def _tone_bursts():
+    t = np.arange(32000) / 16000
+    x = 0.3 * np.sin(2 * np.pi * 220 * t) * ((t > 0.5) & (t < 1.5))
+    return x.astype(np.float32)
+
+
+def test_room_response_starts_with_the_direct_sound():
+    from fapkit.speech.train import room_impulse_response
+
+    for seed in range(3):
+        h = room_impulse_response(np.random.default_rng(seed))
+        assert np.argmax(np.abs(h)) == 0 and np.abs(h[0]) == 1.0
+        assert len(h) > 1600                 # a tail of 0.1 s or more (RT60 >= 0.2 s)
+
+
+@pytest.mark.parametrize("codec,bitrate", [("mp3", 32000), ("opus", 16000)])
+def test_codec_round_trip_is_aligned(codec, bitrate):
+    pytest.importorskip("av")
+    from fapkit.speech.train import codec_round_trip
+
+    x = _tone_bursts().astype(np.float64)
+    y = codec_round_trip(x, codec, bitrate)
+    assert len(y) == len(x)
+    # the burst is where it was (the encoder delay removed) and still close to the input
+    assert np.corrcoef(x, y)[0, 1] > 0.9
+
+
+def test_speed_perturbation_without_phone_timings_resamples_the_targets(tmp_path):
+    from fapkit.speech import corpus
+    from fapkit.speech.train import speed_perturbed
+
+    x = _tone_bursts()
+    n = corpus.n_blocks(len(x), 30.0)
+    fap = np.zeros((n, 5), np.float32)
+    fap[15:45, 0] = 0.5                          # open while the tone sounds (0.5-1.5 s)
+    tg = {"fap": fap, "viseme": np.where(fap[:, 0] > 0, 10, 0).astype(np.int8),
+          "silent": fap[:, 0] == 0, "times": corpus.targets_for([], len(x))["times"]}
+    y, tgy = speed_perturbed(tmp_path, {"id": "none"}, x, 0.8, 30.0, tg)
+    assert len(tgy["fap"]) == corpus.n_blocks(len(y), 30.0)
+    # played 1.25 x as long: the open stretch now runs 0.625-1.875 s
+    t = tgy["times"]
+    assert np.all(tgy["fap"][(t > 0.7) & (t < 1.8), 0] > 0.4)
+    assert np.all(tgy["silent"][(t < 0.55) | (t > 1.95)])
+
+
+# ---------------------------------------------------------------- a folder of recordings
+def _folder(d, n=3, with_text=(0,)):
+    import soundfile as sf
+
+    d.mkdir()
+    for i in range(n):
+        sf.write(d / f"rec{i}.wav", _tone_bursts() * (0.5 + 0.2 * i), 16000)
+        if i in with_text:
+            (d / f"rec{i}.txt").write_text("a short transcript\n", encoding="utf-8")
+
+
+def _fake_teacher(calls):
+    """A labeller with the phonetic estimator's signature: open while the tone sounds."""
+    from fapkit.stream import FapSequence
+
+    def label(x, rate, *, fps=30.0, text=None):
+        calls.append(text)
+        from fapkit.speech import corpus
+        n = corpus.n_blocks(len(x), fps)
+        env = np.array([np.abs(x[int(i * rate / fps):int((i + 1) * rate / fps)]).max()
+                        for i in range(n)])
+        jaw = np.where(env > 0.01, 300, 0)
+        vis = np.zeros((n, 4), np.int64)
+        vis[:, 0] = np.where(jaw > 0, 10, 0)
+        vis[:, 2] = 63
+        return FapSequence.from_tracks({"open_jaw": jaw}, fps, viseme=vis)
+    return label
+
+
+def test_label_folder_makes_a_corpus_with_alignment_where_a_transcript_exists(tmp_path):
+    from fapkit.speech import corpus
+
+    _folder(tmp_path / "rec")
+    calls = []
+    out = corpus.label_folder(tmp_path / "rec", tmp_path / "lab", labeller=_fake_teacher(calls),
+                              log=lambda s: None)
+    entries = corpus.read_index(out)
+    assert [e["labels"] for e in entries] == ["alignment", "recognition", "recognition"]
+    assert calls == ["a short transcript", None, None]
+    assert [e["split"] for e in entries] == ["train", "train", "val"]
+    x, tg = corpus.load_utterance(out, entries[0])
+    t = tg["times"]
+    assert np.all(tg["silent"][t < 0.45]) and not tg["silent"][(t > 0.6) & (t < 1.4)].any()
+    assert np.isclose(tg["fap"][30, 0], 300 / corpus_scale())
+    # the same files again: reused, not labelled again
+    corpus.label_folder(tmp_path / "rec", tmp_path / "lab", labeller=_fake_teacher(calls),
+                        log=lambda s: None)
+    assert len(calls) == 3
+
+
+def corpus_scale():
+    from fapkit import spec
+    from fapkit.stream import normalization_scale
+    return normalization_scale()[spec.fap("open_jaw").index]
+
+
+def test_label_folder_errors(tmp_path):
+    from fapkit.speech import corpus
+
+    (tmp_path / "one").mkdir()
+    _folder(tmp_path / "few", n=1)
+    with pytest.raises(FapkitError, match="at least 2"):
+        corpus.label_folder(tmp_path / "few", tmp_path / "lab", labeller=_fake_teacher([]))
+    _folder(tmp_path / "bad", n=2, with_text=())
+    (tmp_path / "bad" / "rec1.txt").write_bytes(b"caf\xe9\n")
+    with pytest.raises(FapkitError, match="not UTF-8"):
+        corpus.label_folder(tmp_path / "bad", tmp_path / "lab2", labeller=_fake_teacher([]),
+                            log=lambda s: None)
+
+
+def test_train_cli_on_a_folder_of_recordings(tmp_path, monkeypatch):
+    pytest.importorskip("torch")
+    from fapkit.speech import corpus
+
+    _folder(tmp_path / "rec", n=3)
+    monkeypatch.setattr(corpus, "_teacher", lambda: _fake_teacher([]))
+    out = tmp_path / "w.npz"
+    assert main(["train", str(tmp_path / "rec"), "-o", str(out), "--epochs", "1",
+                 "--hidden", "4,3", "--viseme-hidden", "4", "--real-augment", "1",
+                 "--bilabial-closure", "0.5", "--labels", str(tmp_path / "lab")]) == 0
+    net = load_network(out)
+    assert net.meta["real_augment"] == 1 and net.meta["bilabial_closure"] == 0.5
+    assert (tmp_path / "lab" / "corpus.json").exists()
