@@ -184,8 +184,9 @@ def label_folder(folder, out_dir, fps: float = 30.0, log=print, labeller=None) -
         raise FapkitError(f"{folder}: not a folder of recordings or a corpus")
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in AUDIO_SUFFIXES)
     if len(files) < 2:
-        raise FapkitError(f"{folder}: {len(files)} recording(s) found ({', '.join(AUDIO_SUFFIXES)}); "
-                          "training needs at least 2 (one to choose the epoch on)")
+        raise FapkitError(f"{folder}: no corpus.json and {len(files)} recording(s) "
+                          f"({', '.join(AUDIO_SUFFIXES)}); training needs a corpus or at least "
+                          "2 recordings (one to choose the epoch on)")
     stamp = [[p.name, p.stat().st_size, int(p.stat().st_mtime)] for p in files]
     for p in files:
         t = p.with_suffix(".txt")
