@@ -52,6 +52,9 @@ def register(subparsers) -> None:
     p.add_argument("--bilabial-closure", type=float, default=0.0, metavar="S",
                    help="store in the weights: at run time open_jaw is scaled by 1 - S x the "
                         "viseme head's probability of /p b m/ (default 0 = off)")
+    p.add_argument("--pause-tau", type=float, default=None, metavar="S",
+                   help="store in the weights: the decay time constant in pauses at run time, "
+                        "seconds (default: the estimator's)")
     p.add_argument("--no-augment", action="store_true",
                    help="no gain/noise, channel or speed augmentation")
     p.set_defaults(func=run)
@@ -77,6 +80,7 @@ def run(args) -> int:
                 targets=args.targets, silence_weight=args.silence_weight,
                 silence_clean_db=args.silence_clean_db, channel_augment=args.channel_augment,
                 real_augment=args.real_augment, bilabial_closure=args.bilabial_closure,
+                pause_tau=args.pause_tau,
                 labels_dir=args.labels)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "

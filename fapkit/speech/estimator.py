@@ -43,8 +43,11 @@ class SpeechToFap:
         Also emit FAP 1 (viseme_select1/2, blend) from the estimated mouth.
     rate : int
         Sample rate of the chunks passed to ``feed`` (resampled to 16 kHz).
-    pause_floor_db, pause_relative_db, pause_tau : float
-        Energy pause rule and decay (postprocess.py).
+    pause_floor_db, pause_relative_db : float
+        Energy pause rule (postprocess.py).
+    pause_tau : float or None
+        Decay time constant in pauses, s (postprocess.py); None: the weights' ``meta["pause_tau"]``
+        when they have one, else ``postprocess.PAUSE_TAU``.
     pauses : "auto", "vad" or "energy"
         How pauses are found. "vad": the noise-floor tracker of vad.py (speech vs room
         noise, hum, breaths, codec artefacts; it decides block ``i`` with block ``i + 1``, so
@@ -64,7 +67,7 @@ class SpeechToFap:
     def __init__(self, weights=None, fps=30.0, visemes: bool = True, rate: int = audio.TARGET_RATE,
                  pause_floor_db: float = postprocess.PAUSE_FLOOR_DB,
                  pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
-                 pause_tau: float = postprocess.PAUSE_TAU, pauses: str = "auto"):
+                 pause_tau: float | None = None, pauses: str = "auto"):
         self.net = load_network(weights)
         if pauses not in ("auto", "vad", "energy"):
             raise FapkitError(f"SpeechToFap: pauses must be 'auto', 'vad' or 'energy', got {pauses!r}")
@@ -77,6 +80,9 @@ class SpeechToFap:
         self.resampler = audio_io.StreamResampler(self.rate, audio.TARGET_RATE)
         self.fx = FeatureExtractor(self.fps, audio.TARGET_RATE)
         self.pause_floor_db, self.pause_relative_db = pause_floor_db, pause_relative_db
+        if pause_tau is None:         # the weights' own choice (their model card), else the default
+            pause_tau = float(self.net.meta.get("pause_tau") or postprocess.PAUSE_TAU)
+        self.pause_tau = pause_tau
         self.decay = postprocess.PauseDecay(postprocess.decay_factor(self.fps, pause_tau))
         # look-ahead 1 when the network waits for the next block anyway (no added latency)
         self._vad = (SpeechDetector(self.fps, lookahead=min(1, self.net.future))

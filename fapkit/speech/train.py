@@ -355,7 +355,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
           augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
           speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
           silence_weight: float = 1.0, silence_clean_db=None, channel_augment: bool = False,
-          real_augment: int = 0, bilabial_closure: float = 0.0, labels_dir=None,
+          real_augment: int = 0, bilabial_closure: float = 0.0, pause_tau=None, labels_dir=None,
           log=print) -> Network:
     """Train a network on a corpus directory; returns the ``Network`` of the best epoch on the
     ``val`` split (``selection_entries``; ``test`` for a corpus without one).
@@ -383,6 +383,9 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     bilabial_closure : float
         Stored in ``meta``: at run time open_jaw is scaled by ``1 - bilabial_closure * P(PP)``
         from the viseme head (postprocess.bilabial_closure); 0 = off. Not used in training.
+    pause_tau : float or None
+        Stored in ``meta``: the pause decay time constant SpeechToFap uses with these weights
+        (None: its default). Not used in training.
     viseme_hidden : tuple of int
         Hidden layers of the viseme classifier head (15 classes, cross-entropy on the
         frame's viseme from the phone timings); () for none (FAP 1 then comes from the
@@ -494,6 +497,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
             "channel_augment": bool(channel_augment and augment_data),
             "real_augment": int(real_augment) if augment_data else 0,
             "bilabial_closure": float(bilabial_closure),
+            "pause_tau": None if pause_tau is None else float(pause_tau),
             "viseme_head": list(viseme_hidden), "targets": targets,
             "silence_weight": silence_weight, "silence_clean_db": silence_clean_db,
             "viseme_val_accuracy": acc if viseme_hidden else None}

@@ -132,3 +132,15 @@ def test_shipped_weights_on_the_sample():
     assert np.all(jaw[in_pause] < 0.05 * (JAW.typical_max - JAW.typical_min))
     assert np.median(jaw[in_vowel]) > 0.15 * JAW.typical_max
     assert np.corrcoef(jaw, in_vowel)[0, 1] > 0.3
+
+
+def test_weights_carry_their_run_time_settings():
+    from fapkit.speech.network import load_network
+
+    net = load_network("context")
+    net.meta = dict(net.meta, pause_tau=0.01, bilabial_closure=2.0)
+    est = SpeechToFap(weights=net)
+    assert est.pause_tau == 0.01 and est._closure == 2.0
+    assert SpeechToFap(weights=net, pause_tau=0.05).pause_tau == 0.05
+    paper = SpeechToFap(weights="paper")
+    assert paper.pause_tau == 0.03 and paper._closure == 0.0 and paper.pauses == "energy"

@@ -60,3 +60,12 @@ def test_conversion_to_fapu_uses_typical_range():
     f = P.normalised_to_fapu(n)
     assert f.dtype == np.int32
     assert f[0, 0] == round(0.5 * jaw.typical_max)
+
+
+def test_bilabial_closure_scales_only_open_jaw():
+    y = np.full((4, 5), 0.4)
+    p_pp = np.array([0.0, 0.25, 0.5, 1.0])
+    out = P.bilabial_closure(y, p_pp, 2.0)
+    assert np.allclose(out[:, 0], [0.4, 0.2, 0.0, 0.0])
+    assert np.array_equal(out[:, 1:], y[:, 1:])
+    assert np.array_equal(P.bilabial_closure(y, p_pp, 0.0), y)
