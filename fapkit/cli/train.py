@@ -55,6 +55,9 @@ def register(subparsers) -> None:
     p.add_argument("--pause-tau", type=float, default=None, metavar="S",
                    help="store in the weights: the decay time constant in pauses at run time, "
                         "seconds (default: the estimator's)")
+    p.add_argument("--init", default=None, metavar="WEIGHTS",
+                   help="start from these weights (default, paper, context or a .npz) instead "
+                        "of at random: fine-tuning (same --context, --inputs, --hidden)")
     p.add_argument("--no-augment", action="store_true",
                    help="no gain/noise, channel or speed augmentation")
     p.set_defaults(func=run)
@@ -80,7 +83,7 @@ def run(args) -> int:
                 targets=args.targets, silence_weight=args.silence_weight,
                 silence_clean_db=args.silence_clean_db, channel_augment=args.channel_augment,
                 real_augment=args.real_augment, bilabial_closure=args.bilabial_closure,
-                pause_tau=args.pause_tau,
+                pause_tau=args.pause_tau, init=args.init,
                 labels_dir=args.labels)
     net.save(args.output)
     print(f"{args.output}: {net.n_inputs}-{'-'.join(str(h) for h in hidden)}-5 network, "

@@ -355,7 +355,8 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
           augment_data: bool = True, input_kind: str = "lpc", weight_decay: float = 0.0,
           speed_perturb=(0.9, 1.1), viseme_hidden=(24,), targets: str = "phones",
           silence_weight: float = 1.0, silence_clean_db=None, channel_augment: bool = False,
-          real_augment: int = 0, bilabial_closure: float = 0.0, pause_tau=None, labels_dir=None,
+          real_augment: int = 0, bilabial_closure: float = 0.0, pause_tau=None, init=None,
+          labels_dir=None,
           log=print) -> Network:
     """Train a network on a corpus directory; returns the ``Network`` of the best epoch on the
     ``val`` split (``selection_entries``; ``test`` for a corpus without one).
@@ -383,6 +384,10 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     bilabial_closure : float
         Stored in ``meta``: at run time open_jaw is scaled by ``1 - bilabial_closure * P(PP)``
         from the viseme head (postprocess.bilabial_closure); 0 = off. Not used in training.
+    init : None, str, Path or Network
+        Start the FAP layers from these weights (``load_network``; e.g. "context", trained on
+        synthetic voices) instead of at random, with their input standardisation: fine-tuning.
+        Context, input kind and hidden sizes must match.
     pause_tau : float or None
         Stored in ``meta``: the pause decay time constant SpeechToFap uses with these weights
         (None: its default). Not used in training.
@@ -431,6 +436,18 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     dva = build_dataset(corpus_dir, va, fps, None, key)
     raw = np.concatenate([d[0] for d in dtr])
     mean, std = raw.mean(axis=0), raw.std(axis=0) + 1e-9
+    start = None
+    if init is not None:
+        from .network import load_network
+
+        start = load_network(init)
+        shapes = [W.shape[1] for W in start.weights[:-1]]
+        if ((start.past, start.future, start.input_kind, tuple(shapes))
+                != (past, future, input_kind, tuple(hidden))):
+            raise FapkitError(f"--init weights have context ({start.past}, {start.future}), "
+                              f"inputs {start.input_kind}, hidden {shapes}; this run asks for "
+                              f"({past}, {future}), {input_kind}, {list(hidden)}")
+        mean, std = start.mean, start.std           # the inputs as the start network saw them
     def assemble(ds):
         X = np.concatenate([stack_context((d[0] - mean) / std, past, future) for d in ds])
         Y = np.concatenate([d[1] for d in ds]) / 2.0     # halved targets (section 4)
@@ -453,6 +470,12 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
     for a, b in zip(sizes, sizes[1:]):
         layers += [torch.nn.Linear(a, b), torch.nn.Tanh()]
     model = torch.nn.Sequential(*layers)
+    if start is not None:
+        with torch.no_grad():
+            for lin, W, b in zip([m for m in model if isinstance(m, torch.nn.Linear)],
+                                 start.weights, start.biases):
+                lin.weight.copy_(torch.tensor(W.T, dtype=torch.float32))
+                lin.bias.copy_(torch.tensor(b, dtype=torch.float32))
     opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
     gen = torch.Generator().manual_seed(seed)
@@ -498,6 +521,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
             "real_augment": int(real_augment) if augment_data else 0,
             "bilabial_closure": float(bilabial_closure),
             "pause_tau": None if pause_tau is None else float(pause_tau),
+            "init": None if init is None else str(init),
             "viseme_head": list(viseme_hidden), "targets": targets,
             "silence_weight": silence_weight, "silence_clean_db": silence_clean_db,
             "viseme_val_accuracy": acc if viseme_hidden else None}

@@ -59,6 +59,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy import fft as sfft
 
 from ..errors import FapkitError
 from .features import block_boundaries, fps_fraction
@@ -117,7 +118,7 @@ class SpeechDetector:
         if lookahead not in (0, 1):
             raise FapkitError(f"SpeechDetector: lookahead must be 0 or 1, got {lookahead!r}")
         self.fps, self.lookahead = fps, int(lookahead)
-        self._buf = np.zeros(0, np.float64)      # samples from _start on (not yet in a block)
+        self._buf = np.zeros(0, np.float32)      # samples from _start on (not yet in a block)
         self._start = 0
         self._block = 0                          # next block to analyse
         self._win = max(1, int(round(FLOOR_WINDOW_S * float(fps))))
@@ -141,7 +142,9 @@ class SpeechDetector:
         """Per block length: Hann window, FFT size, band bins, whitening weights, the
         window's own normalised autocorrelation at the pitch lags (module doc)."""
         if L not in self._cache:
-            nfft = 1 << int(np.ceil(np.log2(L + RATE / PITCH_HZ[0] + 1)))   # no wrap-around
+            # long enough for no wrap-around at the longest lag, a size of 2^k or 3 * 2^k
+            need = L + RATE / PITCH_HZ[0] + 1
+            nfft = min(1 << int(np.ceil(np.log2(need))), 3 << int(np.ceil(np.log2(need / 3))))
             k0 = int(np.ceil(HIGHPASS_HZ * nfft / RATE))
             ktop = int(VOICING_BAND_HZ * nfft / RATE)
             sub = RATE * 2 * ktop / nfft                 # rate of the band autocorrelation
@@ -156,7 +159,7 @@ class SpeechDetector:
             scale = np.full(nfft // 2 + 1, 2.0)
             scale[0] = scale[-1] = 1.0
             scale[:k0] = 0.0
-            self._cache[L] = {"w": w, "nfft": nfft, "ktop": ktop, "lags": (lo, hi),
+            self._cache[L] = {"w": w.astype(np.float32), "nfft": nfft, "ktop": ktop, "lags": (lo, hi),
                               "tilt": tilt, "rw": rw[lo:hi + 1] / rw[0],
                               "escale": scale / (nfft * np.sum(w * w))}
         return self._cache[L]
@@ -172,10 +175,13 @@ class SpeechDetector:
             sel = np.flatnonzero(lengths == L)
             p = self._plan(int(L))
             frames = np.lib.stride_tricks.sliding_window_view(x, int(L))[b[sel]]
-            spec = np.fft.rfft(frames * p["w"], p["nfft"], axis=1)
+            # single precision (scipy.fft keeps it; about 3x faster than numpy's double FFT
+            # here) is far finer than the thresholds
+            spec = sfft.rfft(frames * p["w"], p["nfft"], axis=1)
             power = spec.real ** 2 + spec.imag ** 2
-            e[sel] = 10.0 * np.log10(power @ p["escale"] + 1e-12)
-            r = np.fft.irfft(power[:, :p["ktop"] + 1] * p["tilt"], 2 * p["ktop"], axis=1)
+            e[sel] = 10.0 * np.log10(power.astype(np.float64) @ p["escale"] + 1e-12)
+            r = sfft.irfft(power[:, :p["ktop"] + 1] * p["tilt"].astype(np.float32),
+                           2 * p["ktop"], axis=1).astype(np.float64)
             lo, hi = p["lags"]
             r0 = np.maximum(r[:, :1], 1e-20)
             v[sel] = np.max(r[:, lo:hi + 1] / r0 / p["rw"], axis=1)
@@ -277,11 +283,11 @@ class SpeechDetector:
         return self._decide(loud, voiced, final)
 
     #: Inputs longer than this are analysed in pieces (bounded temporaries).
-    PIECE = 1 << 16
+    PIECE = 1 << 18
 
     def feed(self, samples16) -> np.ndarray:
         """Push float (n,) samples at 16 kHz; return the speech flags now final, bool (k,)."""
-        x = np.asarray(samples16, np.float64).reshape(-1)
+        x = np.asarray(samples16, np.float32).reshape(-1)
         if len(x) > self.PIECE:
             return np.concatenate([self.feed(x[i:i + self.PIECE])
                                    for i in range(0, len(x), self.PIECE)])

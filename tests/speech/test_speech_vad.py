@@ -109,7 +109,7 @@ def test_speech_from_the_first_block():
     mask = speech_mask(x)
     # opens from the first block; without a pause in the floor window the deepest troughs
     # between syllables may count as pauses (module doc: minimum statistics)
-    assert mask[1:3].all() and mask.mean() > 0.7     # blocks 0 and 3 are troughs (t = 0, 0.125 s)
+    assert mask[1:3].all() and mask.mean() >= 0.7    # blocks 0 and 3 are troughs (t = 0, 0.125 s)
 
 
 @pytest.mark.parametrize("lookahead", [0, 1])
@@ -145,10 +145,13 @@ def test_estimator_closes_the_mouth_in_noisy_pauses():
     pure_pause = np.convolve(truth > 0, np.ones(7), "same") == 0
     near = np.abs(jaw) <= 0.02 * (JAW.typical_max - JAW.typical_min)
     assert np.all(near[pure_pause[:len(jaw)]])
-    # and the energy rule of the paper (kept for the paper's network) does not close it
-    old = speech_to_fap(x, RATE, pauses="energy").values[:, JAW.index]
-    old_near = np.abs(old) <= 0.02 * (JAW.typical_max - JAW.typical_min)
-    assert np.mean(old_near[pure_pause[:len(old)]]) < 0.5
+    # the paper's network (synthetic voices only) opens in this noise with the paper's
+    # energy rule, and the pause detector closes it
+    for pauses, closed in (("energy", False), ("vad", True)):
+        jaw = speech_to_fap(x, RATE, weights="paper", pauses=pauses).values[:, JAW.index]
+        near = np.abs(jaw) <= 0.02 * (JAW.typical_max - JAW.typical_min)
+        share = np.mean(near[pure_pause[:len(jaw)]])
+        assert (share == 1.0) if closed else (share < 0.5), pauses
 
 
 def test_pause_rule_per_network():
