@@ -310,3 +310,17 @@ def test_train_cli_on_a_folder_of_recordings(tmp_path, monkeypatch):
     net = load_network(out)
     assert net.meta["real_augment"] == 1 and net.meta["bilabial_closure"] == 0.5
     assert (tmp_path / "lab" / "corpus.json").exists()
+
+
+def test_train_init_starts_from_given_weights_and_checks_the_shape(tmp_path):
+    pytest.importorskip("torch")
+    _tiny_corpus(tmp_path / "c")
+    with pytest.raises(FapkitError, match="--init weights have context"):
+        train(tmp_path / "c", hidden=(4, 3), epochs=1, viseme_hidden=(), speed_perturb=(),
+              init="paper", log=lambda s: None)
+    net = train(tmp_path / "c", epochs=1, viseme_hidden=(), speed_perturb=(), init="paper",
+                lr=1e-9, log=lambda s: None)
+    paper = load_network("paper")
+    # a vanishing learning rate leaves the start weights (float32 round trip) and statistics
+    assert np.allclose(net.weights[0], paper.weights[0], atol=1e-6)
+    assert np.array_equal(net.mean, paper.mean) and net.meta["init"] == "paper"
