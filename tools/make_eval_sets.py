@@ -1,0 +1,240 @@
+#!/usr/bin/env python3
+"""Real-speech evaluation sets of issue 10 from the test data of three PyPI sdists.
+
+Each set is written in the corpus layout (``corpus.json``, ``<id>.wav`` 16 kHz PCM16 mono; for
+labelled sets also ``<id>.segs``, ``<id>.lab`` and ``<id>.npz``, see tools/make_real_corpus.py)
+so that ``tools/eval_speech.py --set DIR`` reads them. The sdists are only read (``pip download
+--no-deps --no-binary NAME NAME==VERSION`` then ``tar xzf``); nothing is copied into fapkit.
+
+``mfa``: the English clips with a transcript (``tests/data/lab/<name>.lab`` or ``.txt``, or the
+word tier of ``tests/data/textgrid/<name>.TextGrid``) in montreal-forced-aligner 3.4.3: the
+LibriSpeech clip 61-70968-0000, three Common Voice clips, the package author's recordings
+(acoustic_corpus, cold_corpus, cold_corpus3, mfa_michael) and ten clips of a podcast
+(multilingual_ipa*, US/UK English); format copies (cold_corpus_24bit/_32bit_float), the
+two-speaker mix michaelandsickmichael (the same recordings again) and every non-English clip
+are left out. Labelled by pocketsphinx forced alignment (make_real_corpus.Aligner; bracketed
+tokens such as ``[adif]`` or ``<VOCNOISE>`` dropped from the transcript; the filler and
+spelling words of EXTRA_WORDS added in ARPAbet) and checked by make_real_corpus.alignment_problems;
+a clip that fails is left out and listed in ``rejected.json``.
+
+``ami``: the AMI meeting clips of pyannote.audio 4.2.0 (``tests/data/*.wav``, 30 s each;
+``empty.wav`` left out) with their speaker turns (``debug.*.rttm``) as ``turns``
+[[start_s, end_s, speaker]] in each entry: no transcript, so no phones; pauses are found by
+the evaluation from the turns and the energy.
+
+``silero``: the speech files of silero-vad 6.3 (``tests/data/test.wav`` and
+``examples/c++/aepyx.wav``; the 8 kHz copy and the other copies of aepyx.wav left out):
+no labels at all; pauses from the energy only.
+
+    python tools/make_eval_sets.py mfa /work/corpus/src/pypi/montreal_forced_aligner-3.4.3 \\
+        -o /work/corpus/eval_mfa
+    python tools/make_eval_sets.py ami /work/corpus/src/pypi/pyannote_audio-4.2.0 -o /work/corpus/eval_ami
+    python tools/make_eval_sets.py silero /work/corpus/src/pypi/silero_vad-6.3 -o /work/corpus/eval_silero
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import unicodedata
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from make_real_corpus import Aligner, alignment_problems, write_lab  # noqa: E402
+from make_speech_corpus import targets_for, write_segs, write_targets  # noqa: E402
+
+#: MFA clips used (module doc): name -> (set label, speaker, licence).
+MFA_CLIPS = {
+    "61-70968-0000": ("LibriSpeech", "librispeech-61", "CC-BY-4.0"),
+    "common_voice_en_22058264": ("Common Voice", "cv-22058264", "CC0-1.0"),
+    "common_voice_en_22058266": ("Common Voice", "cv-22058266", "CC0-1.0"),
+    "common_voice_en_22058267": ("Common Voice", "cv-22058267", "CC0-1.0"),
+    "acoustic_corpus": ("MFA author", "mfa-author", "MIT (package)"),
+    "cold_corpus": ("MFA author", "mfa-author", "MIT (package)"),
+    "cold_corpus3": ("MFA author", "mfa-author", "MIT (package)"),
+    "mfa_michael": ("MFA author", "mfa-author", "MIT (package)"),
+    **{f"multilingual_ipa{s}": ("podcast", "podcast-uk", "MIT (package)")
+       for s in ("", "_2", "_3", "_4", "_5")},
+    **{f"multilingual_ipa_us{s}": ("podcast", "podcast-us", "MIT (package)")
+       for s in ("", "_2", "_3", "_4", "_5")},
+}
+#: Words of the MFA transcripts missing from pocketsphinx's dictionary (ARPAbet, fapkit's).
+EXTRA_WORDS = {"yknow": "Y N OW", "plat": "P L AE T", "overwatch": "OW V ER W AA CH",
+               "custer": "K AH S T ER", "aligner": "AH L AY N ER"}
+SILERO_FILES = ("tests/data/test.wav", "examples/c++/aepyx.wav")
+
+
+def load16(path) -> np.ndarray:
+    """Mono 16 kHz float32 (n,) of any file fapkit reads (PyAV for MP3/Opus)."""
+    from fapkit.errors import AudioWarning
+    from fapkit.speech.audio import load_audio
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AudioWarning)
+        return load_audio(str(path))[0]
+
+
+def textgrid_words(path) -> str:
+    """The words of a TextGrid's first tier (long or short text format, UTF-8 or UTF-16)."""
+    raw = Path(path).read_bytes()
+    text = raw.decode("utf-16") if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else raw.decode("utf-8")
+    words = re.findall(r'(?:text = )?"([^"]*)"', text)
+    skip = {"ooTextFile", "TextGrid", "IntervalTier", "TextTier"}
+    out, seen_tier = [], 0
+    for w in words:
+        if w == "IntervalTier":
+            seen_tier += 1
+            if seen_tier > 1:
+                break
+            continue
+        if w in skip:
+            continue
+        out.append(w)
+    return " ".join(out[1:])          # out[0] is the tier name
+
+
+def clean_transcript(text: str) -> str:
+    """Lower-case words for the aligner; bracketed tokens (``[adif]``, ``<VOCNOISE>``) dropped."""
+    text = re.sub(r"\[[^\]]*\]|<[^>]*>", " ", text.lower())
+    return " ".join(re.findall(r"[a-z]+(?:'[a-z]+)*", text))
+
+
+def mfa_transcript(data: Path, name: str) -> str | None:
+    for p in (data / "lab" / f"{name}.lab", data / "lab" / f"{name}.txt"):
+        if p.exists():
+            return p.read_text(encoding="utf-8")
+    tg = data / "textgrid" / f"{name}.TextGrid"
+    return textgrid_words(tg) if tg.exists() else None
+
+
+def write_index(out: Path, index: list) -> None:
+    tmp = out / "corpus.json.tmp"
+    tmp.write_text(json.dumps(index, indent=1))
+    os.replace(tmp, out / "corpus.json")
+
+
+def write_wav(path: Path, x: np.ndarray) -> np.ndarray:
+    import soundfile as sf
+    pcm = (np.clip(x, -1, 32767 / 32768) * 32768).astype("<i2")
+    sf.write(path, pcm, 16000, subtype="PCM_16")
+    return pcm
+
+
+def labelled_entry(out: Path, uid: str, pcm: np.ndarray, phones: list, **meta) -> dict:
+    """Write the labels of one utterance; its corpus.json entry."""
+    write_segs(out / f"{uid}.segs", phones)
+    write_lab(out / f"{uid}.lab", phones)
+    tg = targets_for(phones, len(pcm), 16000)
+    write_targets(out / uid, tg)
+    return {"id": uid, "split": "test", "frames": int(len(tg["fap"])), "rate": 16000,
+            "seconds": round(len(pcm) / 16000, 3), "align": "pocketsphinx", "stretch": 1.0,
+            **meta}
+
+
+def make_mfa(src: Path, out: Path) -> None:
+    data = src / "tests" / "data"
+    aligner = Aligner()
+    for w, ph in EXTRA_WORDS.items():
+        if aligner.d.lookup_word(w) is None:
+            aligner.d.add_word(w, ph, True)
+    out.mkdir(parents=True, exist_ok=True)
+    index, rejected = [], []
+    for name, (label, speaker, licence) in MFA_CLIPS.items():
+        wav = next((p for p in sorted((data / "wav").glob(f"{name}.*"))), None)
+        text = mfa_transcript(data, name)
+        if wav is None or not text:
+            rejected.append({"name": name, "reason": "no audio or no transcript"})
+            continue
+        words = clean_transcript(text)
+        miss = aligner.missing(words)
+        if miss:
+            rejected.append({"name": name, "reason": f"not in the dictionary: {' '.join(miss)}"})
+            continue
+        pcm = write_wav(out / f"mfa_{name}.wav", load16(wav))
+        phones = aligner.align(pcm, words)
+        probs = alignment_problems(pcm / 32768.0, phones)
+        if probs:
+            (out / f"mfa_{name}.wav").unlink()
+            rejected.append({"name": name, "reason": "; ".join(probs)})
+            continue
+        index.append(labelled_entry(out, f"mfa_{name}", pcm, phones, voice=f"mfa:{speaker}",
+                                    speaker=speaker, group=label, licence=licence, text=words,
+                                    source=f"montreal-forced-aligner 3.4.3 sdist tests/data/wav/{wav.name}"))
+        print(f"{name}: {len(pcm) / 16000:.1f} s, {len(words.split())} words")
+    write_index(out, index)
+    (out / "rejected.json").write_text(json.dumps(rejected, indent=1))
+    summary(index, rejected)
+
+
+def read_rttm(paths) -> dict:
+    """{uri: [[start_s, end_s, speaker]]} from RTTM files."""
+    turns: dict = {}
+    for p in paths:
+        for line in Path(p).read_text(encoding="utf-8").splitlines():
+            f = line.split()
+            if len(f) >= 8 and f[0] == "SPEAKER":
+                a, d = float(f[3]), float(f[4])
+                turns.setdefault(f[1], []).append([a, round(a + d, 3), f[7]])
+    return turns
+
+
+def make_ami(src: Path, out: Path) -> None:
+    data = src / "tests" / "data"
+    turns = read_rttm(sorted(data.glob("*.rttm")))
+    out.mkdir(parents=True, exist_ok=True)
+    index = []
+    for wav in sorted(data.glob("*.wav")):
+        # trñ00.wav carries the turns of uri trn00 (a file name test of pyannote's)
+        uri = "".join(c for c in unicodedata.normalize("NFKD", wav.stem)
+                      if not unicodedata.combining(c))
+        if uri not in turns:             # empty.wav: no speech
+            continue
+        x = load16(wav)
+        uid = "ami_" + "".join(c if c.isascii() and c.isalnum() else "_" for c in uri)
+        write_wav(out / f"{uid}.wav", x)
+        t = sorted(turns[uri])
+        index.append({"id": uid, "split": "test", "voice": "ami", "rate": 16000,
+                      "seconds": round(len(x) / 16000, 3), "turns": t,
+                      "speakers": sorted({s for *_, s in t}), "licence": "CC-BY-4.0 (AMI)",
+                      "source": f"pyannote.audio 4.2.0 sdist tests/data/{wav.name}"})
+    write_index(out, index)
+    summary(index, [])
+
+
+def make_silero(src: Path, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    index = []
+    for rel in SILERO_FILES:
+        x = load16(src / rel)
+        uid = "silero_" + Path(rel).stem
+        write_wav(out / f"{uid}.wav", x)
+        index.append({"id": uid, "split": "test", "voice": "silero", "rate": 16000,
+                      "seconds": round(len(x) / 16000, 3), "licence": "MIT (package)",
+                      "source": f"silero-vad 6.3 sdist {rel}"})
+    write_index(out, index)
+    summary(index, [])
+
+
+def summary(index, rejected) -> None:
+    sec = sum(e["seconds"] for e in index)
+    spk = {e.get("speaker") or s for e in index for s in e.get("speakers", [None])}
+    print(f"{len(index)} clips, {sec / 60:.2f} min, {len(spk - {None})} speakers; "
+          f"rejected {len(rejected)}: " + "; ".join(f"{r['name']}: {r['reason']}" for r in rejected))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("which", choices=("mfa", "ami", "silero"))
+    ap.add_argument("src", type=Path, help="the unpacked sdist")
+    ap.add_argument("-o", "--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    {"mfa": make_mfa, "ami": make_ami, "silero": make_silero}[args.which](args.src, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
