@@ -1,0 +1,158 @@
+"""tools/eval_speech.py (real sets) and tools/make_eval_conditions.py: the pure helpers."""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fapkit import spec
+from fapkit.stream import FapSequence
+
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+sys.path.insert(0, str(TOOLS))
+import eval_speech as ev  # noqa: E402
+import make_eval_conditions as mec  # noqa: E402
+import make_eval_sets as mes  # noqa: E402
+
+
+def test_keep_runs_drops_short_runs_only():
+    m = np.array([1, 1, 0, 1, 1, 1, 1, 1, 0, 1], bool)
+    assert ev.keep_runs(m, 5).tolist() == [0, 0, 0, 1, 1, 1, 1, 1, 0, 0]
+    assert ev.keep_runs(m, 1).tolist() == m.tolist()
+
+
+def test_pauses_from_phones_takes_silences_of_150_ms_or_more():
+    times = (np.arange(30) + 0.5) / 30
+    phones = [(0.0, 0.2, "pau"), (0.2, 0.5, "aa"), (0.5, 0.6, "sil"), (0.6, 0.8, "m"),
+              (0.8, 1.0, "pau")]
+    p = ev.pauses_from_phones(phones, times)
+    assert p[:6].all() and not p[6:24].any() and p[24:].all()   # the 100 ms 'sil' is too short
+
+
+def test_pauses_from_turns_need_a_gap_between_turns_and_low_energy():
+    times = (np.arange(90) + 0.5) / 30                     # 3 s
+    db = np.full(90, -30.0)
+    db[30:60] = -60.0                                       # quiet between 1 s and 2 s
+    db[50:53] = -30.0                                       # a loud event in the gap
+    pause, speech = ev.pauses_from_turns([[0.0, 0.9, "A"], [2.1, 3.0, "B"]], db, times)
+    # gap 0.9-2.1 widened by 0.1 s -> 1.0-2.0; the loud event splits it; runs >= 5 frames
+    assert pause[30:50].all() and not pause[50:53].any() and pause[53:60].all()
+    assert not pause[:30].any() and not pause[60:].any()
+    assert speech[:27].all() and not speech[30:60].any()
+
+
+def test_pauses_from_energy_are_30_db_under_the_loud_frames():
+    db = np.concatenate([np.full(40, -20.0), np.full(10, -70.0), np.full(3, -70.0),
+                         np.full(2, -20.0), np.full(4, -70.0)])
+    pause, speech = ev.pauses_from_energy(db)
+    assert pause[40:53].all() and not pause[53:].any()     # a 4-frame quiet run is too short
+    assert speech[:40].all() and not speech[40:53].any()
+
+
+def test_parse_set_and_fit_to():
+    assert ev.parse_set("/no/such/dir:test") == (Path("/no/such/dir"), "test")
+    assert ev.parse_set("/no/such/dir") == (Path("/no/such/dir"), None)
+    a = np.arange(6).reshape(3, 2)
+    assert ev.fit_to(a, 2).tolist() == [[0, 1], [2, 3]]
+    assert ev.fit_to(a, 5).tolist() == [[0, 1], [2, 3], [4, 5], [4, 5], [4, 5]]
+
+
+def _seq(jaw, vis=None):
+    seq = FapSequence.from_tracks({"open_jaw": np.asarray(jaw, np.int64)}, 30.0)
+    if vis is not None:
+        seq.mask[:, 0] = True
+        seq.viseme[:, 0] = vis
+    return seq
+
+
+def test_sequence_frames_holds_values_and_visemes():
+    seq = _seq([0, 100, 200], vis=[3, 4, 5])
+    seq.mask[1, 0] = False
+    held, vis = ev.sequence_frames(seq, 4)
+    assert held[:, spec.fap("open_jaw").index].tolist() == [0, 100, 200, 200]
+    assert vis.tolist() == [3, 3, 5, 5]
+    assert ev.sequence_frames(_seq([1, 2]), 2)[1] is None
+
+
+class _Gap:
+    """Stands in for LipGap: the gap is open_jaw / 100."""
+    neutral = 0.0
+
+    def __call__(self, values, viseme):
+        return values[spec.fap("open_jaw").index] / 100.0
+
+
+def _clip(jaw_ref_faps, phones, silent):
+    n = len(jaw_ref_faps)
+    times = (np.arange(n) + 0.5) / 30
+    tg = {"fap": (np.asarray(jaw_ref_faps, float) / ev.SCALE[0])[:, None].repeat(5, 1),
+          "viseme": np.where(silent, 0, 1).astype(np.int8), "silent": np.asarray(silent)}
+    return {"id": "c", "n": n, "times": times, "phones": phones, "tg": tg,
+            "pause": ev.pauses_from_phones(phones, times), "speech": ~np.asarray(silent)}
+
+
+def test_clip_scores_counts_quiet_pauses_and_closed_bilabials():
+    # 0-0.2 s pause, 0.2-0.4 s 'aa', 0.4-0.5 s 'm', 0.5-1.0 s 'aa'
+    phones = [(0.0, 0.2, "pau"), (0.2, 0.4, "aa"), (0.4, 0.5, "m"), (0.5, 1.0, "aa")]
+    silent = np.zeros(30, bool)
+    silent[:6] = True
+    ref = np.where(silent, 0, 300)
+    ref[12:15] = 0
+    est = ref.copy()
+    est[0] = 100                       # one pause frame left open (> 5 % of the 300 peak)
+    est[13] = 20                       # the /m/ centre nearly closed: 20/300 < 20 % of P95 gap
+    s = ev.clip_scores(_clip(ref, phones, silent), _seq(est, vis=np.where(silent, 0, 1)), _Gap())
+    assert (s["pause_quiet"], s["pause_n"]) == (5, 6)
+    assert (s["bilabial_closed"], s["bilabial_n"]) == (1, 1)
+    assert s["vis_ok"] == 30 and s["vis_speech_ok"] == s["vis_speech_n"] == 24
+    assert s["r"] > 0.9
+    est[13] = 150                      # half open at the /m/ centre
+    s = ev.clip_scores(_clip(ref, phones, silent), _seq(est), _Gap())
+    assert s["bilabial_closed"] == 0 and "vis_ok" not in s
+    m = ev.set_scores([s, s])
+    assert m["clips"] == 2 and m["bilabial"] == (0, 2) and m["pause"] == (10, 12)
+
+
+def test_load_real_set_reads_labelled_and_turn_sets(tmp_path):
+    import soundfile as sf
+    x = np.zeros(16000, np.float32)
+    x[4000:12000] = 0.3 * np.sin(np.arange(8000) * 0.3)
+    sf.write(tmp_path / "a.wav", x, 16000, subtype="PCM_16")
+    sf.write(tmp_path / "b.wav", x, 16000, subtype="PCM_16")
+    (tmp_path / "a.segs").write_text("#\n0.25 100 pau\n0.75 100 aa\n1.0 100 pau\n")
+    (tmp_path / "corpus.json").write_text(json.dumps([
+        {"id": "a", "split": "test", "text": "ah"},
+        {"id": "b", "split": "other", "turns": [[0.4, 0.75, "S"]]}]))
+    clips = ev.load_real_set(tmp_path)
+    assert [("tg" in c) for c in clips] == [True, False]
+    assert clips[0]["pause"][:7].all() and not clips[0]["pause"][8:22].any()
+    # widened turn 0.3-0.85 s; the sound from 0.25 s is too loud for a pause
+    assert clips[1]["pause"][:7].all() and not clips[1]["pause"][7:25].any()
+    assert clips[1]["speech"][13:21].all() and not clips[1]["speech"][:12].any()
+    assert [c["id"] for c in ev.load_real_set(tmp_path, "test")] == ["a"]
+
+
+def test_conditions_levels_noise_and_codec_realignment():
+    rng = np.random.default_rng(0)
+    x = np.zeros(16000)
+    x[4000:12000] = 0.5 * np.sin(np.arange(8000) * 2 * np.pi * 200 / 16000)
+    assert np.max(np.abs(mec.apply("level-20", x, rng))) == pytest.approx(0.1)
+    y = mec.apply("noise26", x, rng)
+    assert mec.dbfs(y[:4000]) == pytest.approx(-26.0, abs=0.5)      # the noise in the pause
+    assert mec.dbfs(mec.pink_noise(32000, rng)) == pytest.approx(0.0, abs=1e-9)
+    shifted = np.concatenate([np.zeros(37), x])[:16000]
+    z, lag = mec.realign(x, shifted)
+    assert lag == 37 and np.allclose(z[:-37], x[:-37])
+    rir = mec.exp_rir(rng)
+    assert rir[0] == 1.0 and np.sum(rir[1:] ** 2) == pytest.approx(1.0)      # DRR 0 dB
+
+
+def test_mfa_transcripts_drop_markup_and_read_textgrid_words(tmp_path):
+    assert mes.clean_transcript("I'm saying [adif] bunch <VOCNOISE> Yeah.") == \
+        "i'm saying bunch yeah"
+    tg = tmp_path / "t.TextGrid"
+    tg.write_text('File type = "ooTextFile"\nObject class = "TextGrid"\n\n0\n1\n<exists>\n2\n'
+                  '"IntervalTier"\n"words"\n0\n1\n1\n0\n1\n"montreal forced"\n'
+                  '"IntervalTier"\n"phones"\n0\n1\n1\n0\n1\n"m"\n')
+    assert mes.textgrid_words(tg) == "montreal forced"
