@@ -61,7 +61,9 @@ with the entry's transcript (skipped with a note while that module cannot be imp
 * /p b m/ closed at the phone centre: the inner-lip gap |FP 2.2 - FP 2.3| of the generic head
   (``fapkit.face.generic_head()``) deformed as the renderer does (held values plus the held FAP 1
   viseme, lip contact on) at the frame nearest the centre of every p, b, m phone, counted closed
-  when within 20 % of neutral on the scale neutral gap -> the clip's 95th percentile gap;
+  when within 20 % of neutral on the scale neutral gap -> the clip's 95th percentile gap (a clip
+  whose 95th percentile gap is under 1 model unit never opens: its /p b m/ are left out of the
+  share and counted apart, since "closed" would hold for every frame);
 * viseme accuracy: the held viseme_select1 against the reference viseme per frame (all frames,
   and speech frames), "-" for a method that sends no FAP 1.
 
@@ -79,11 +81,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from fapkit import spec
+from fapkit.errors import AudioWarning
 from fapkit.speech import corpus, features, postprocess, visemes
 from fapkit.speech.estimator import speech_to_fap
 from fapkit.speech.features import FeatureExtractor
@@ -175,7 +179,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plot-clips", type=int, default=2, help="clips plotted per set")
     ap.add_argument("--json", type=Path, help="write the --set numbers as JSON")
     ap.add_argument("--real", action="append", default=[])
-    ap.add_argument("--weights", nargs="+", default=["default", "paper"])
+    ap.add_argument("--weights", nargs="+", default=None,
+                    help="network weights: default, paper, context or a .npz (default: "
+                         "default and paper for the synthetic rows, default for --set)")
     ap.add_argument("--plots", type=Path)
     ap.add_argument("--max-utts", type=int, default=0, help="limit per set (0 = all)")
     ap.add_argument("--split", choices=("test", "val"), default="test",
@@ -189,14 +195,17 @@ def main(argv=None) -> int:
                                       f"default {visemes.PAUSE_CLOSURE_S}, 0 = the first model)")
     args = ap.parse_args(argv)
     rc = args.reference_closure
+    if args.corpus is None and not args.sets:
+        ap.error("give a synthetic corpus or --set DIR")
     if args.sets:
-        weights = [w for w in args.weights if w != "paper"] if args.weights == ["default", "paper"] \
-            else args.weights               # the synthetic default pair -> the default weights only
-        real_main(args.sets, args.methods, weights, args.plot, args.plot_clips, args.json)
+        with warnings.catch_warnings():
+            # clipped clips (the 8-bit game audio at full scale) warn once per clip: noise here
+            warnings.simplefilter("ignore", AudioWarning)
+            real_main(args.sets, args.methods, args.weights or ["default"], args.plot,
+                      args.plot_clips, args.json)
     if args.corpus is None:
-        if not args.sets:
-            ap.error("give a synthetic corpus or --set DIR")
         return 0
+    args.weights = args.weights or ["default", "paper"]
 
     index = corpus.read_index(args.corpus)
     test = [e for e in index if e["split"] == args.split]
@@ -314,6 +323,7 @@ METHODS = ("network", "phonetic", "phonetic+text", "energy")
 PAUSE_MIN_S = 0.15          # pauses of at least this long (issue 10)
 NEAR_NEUTRAL = 0.05         # open_jaw below this share of the clip's peak = near neutral
 CLOSED_SHARE = 0.20         # gap within this share of neutral -> P95 = closed
+MIN_OPEN_GAP = 1.0          # model units; a clip whose P95 gap is below this never opens
 BILABIALS = ("p", "b", "m")
 FPS = 30.0
 
@@ -527,10 +537,15 @@ def clip_scores(clip: dict, seq, gap: LipGap) -> dict:
         g = np.array([gap(held[i], None if vfields is None else vfields[i]) for i in range(n)])
         top = float(np.percentile(g, 95))
         idx = [int(np.argmin(np.abs(clip["times"] - c))) for c in centres]
-        scale = max(top - gap.neutral, 1e-9)
-        s["bilabial_n"] = len(idx)
-        s["bilabial_closed"] = int(sum((g[i] - gap.neutral) <= CLOSED_SHARE * scale for i in idx))
-        s["bilabial_gaps"] = [float(g[i]) for i in idx]
+        scale = top - gap.neutral
+        if scale < MIN_OPEN_GAP:
+            # the mouth never opens: "closed" would be true of every frame, so it says nothing
+            s["bilabial_never_open"] = len(idx)
+        else:
+            s["bilabial_n"] = len(idx)
+            s["bilabial_closed"] = int(sum((g[i] - gap.neutral) <= CLOSED_SHARE * scale
+                                           for i in idx))
+            s["bilabial_gaps"] = [float(g[i]) for i in idx]
     return s
 
 
@@ -552,6 +567,7 @@ def set_scores(scores: list) -> dict:
         out[k] = (got, n)
     if any("vis_ok" in c for c in scores):
         out["vis_all"] = (tot("vis_ok"), sum(c["frames"] for c in scores if "jaw" in c))
+    out["bilabial_never_open"] = tot("bilabial_never_open")
     gaps = [g for c in scores for g in c.get("bilabial_gaps", [])]
     out["bilabial_gap_median"] = float(np.median(gaps)) if gaps else float("nan")
     return out
@@ -603,7 +619,10 @@ def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path) -> N
             results[(name, label)] = m
             print(f"| {name} | {label} | {m['clips']} | {m['frames']} | {_f(m['r_mean'])} | "
                   f"{_f(m.get('r_pooled'))} | {_share(m['pause'])} | {_share(m['speech'])} | "
-                  f"{_share(m['bilabial'])} | {_f(m['bilabial_gap_median'], '.2f')} | "
+                  f"{_share(m['bilabial'])}"
+                  + (f" [+{m['bilabial_never_open']} in clips that never open]"
+                     if m["bilabial_never_open"] else "")
+                  + f" | {_f(m['bilabial_gap_median'], '.2f')} | "
                   f"{_share(m['vis_all']) if 'vis_all' in m else '-'} | "
                   f"{_share(m['vis_speech']) if m['vis_speech'][1] and 'vis_all' in m else '-'} |")
     headline(results, [r[0] for r in runs])
