@@ -70,7 +70,8 @@ with the entry's transcript (skipped with a note while that module cannot be imp
 The energy baseline (open_jaw = gain x the smoothed envelope, no other FAP) has one gain fitted
 by least squares on all labelled clips scored (only the gap measure depends on it). The
 headline is the mean of the set means per method and measure, over the sets given.
-``--plot DIR`` writes PNGs of estimate vs reference open_jaw for the first clips of each set;
+``--plot DIR`` writes PNGs of estimate vs reference open_jaw for the ``--plot-clips`` labelled
+clips of each set nearest 5 s long;
 ``--json FILE`` the numbers.
 
     python tools/eval_speech.py --set /work/corpus/eval_mfa --set /work/corpus/eval_drascula \\
@@ -664,7 +665,9 @@ def plot_real(sets, runs, per_clip, out: Path, n_clips: int) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     for name, clips in sets.items():
-        for c in [c for c in clips if "tg" in c][:n_clips]:
+        # the labelled clips nearest 5 s (150 frames): long enough to show pauses, short
+        # enough to read
+        for c in sorted([c for c in clips if "tg" in c], key=lambda c: abs(c["n"] - 150))[:n_clips]:
             fig, ax = plt.subplots(figsize=(10, 3.6))
             t = c["times"]
             ref = c["tg"]["fap"][:, 0] * SCALE[0]
