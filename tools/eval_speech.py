@@ -606,19 +606,27 @@ def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path) -> N
     results, per_clip = {}, {}
     for name, clips in sets.items():
         for label, method, w in runs:
-            scores = []
+            scores, failed = [], []
             for c in clips:
-                seq = run_method(method, c, w, gain)
+                try:
+                    seq = run_method(method, c, w, gain)
+                except Exception as exc:  # noqa: BLE001 - one clip's failure is reported, not fatal
+                    failed.append(f"{c['id']}: {type(exc).__name__}: {exc}")
+                    continue
                 if seq is None:
                     continue
                 sc = clip_scores(c, seq, gap)
                 scores.append(sc)
                 per_clip[(name, label, c["id"])] = sc
+            for f in failed[:3]:
+                print(f"note: {label} failed on {name} {f}")
             if not scores:
                 continue
             m = set_scores(scores)
+            m["failed"] = len(failed)
             results[(name, label)] = m
-            print(f"| {name} | {label} | {m['clips']} | {m['frames']} | {_f(m['r_mean'])} | "
+            print(f"| {name} | {label} | {m['clips']}" + (f" (+{len(failed)} failed)" if failed else "")
+                  + f" | {m['frames']} | {_f(m['r_mean'])} | "
                   f"{_f(m.get('r_pooled'))} | {_share(m['pause'])} | {_share(m['speech'])} | "
                   f"{_share(m['bilabial'])}"
                   + (f" [+{m['bilabial_never_open']} in clips that never open]"

@@ -156,3 +156,36 @@ def test_mfa_transcripts_drop_markup_and_read_textgrid_words(tmp_path):
                   '"IntervalTier"\n"words"\n0\n1\n1\n0\n1\n"montreal forced"\n'
                   '"IntervalTier"\n"phones"\n0\n1\n1\n0\n1\n"m"\n')
     assert mes.textgrid_words(tg) == "montreal forced"
+
+
+def test_real_main_scores_the_phonetic_methods_with_and_without_text(tmp_path, monkeypatch, capsys):
+    import types
+
+    import soundfile as sf
+    x = np.zeros(16000, np.float32)
+    x[4000:12000] = 0.3 * np.sin(np.arange(8000) * 0.3)
+    sf.write(tmp_path / "a.wav", x, 16000, subtype="PCM_16")
+    (tmp_path / "a.segs").write_text("#\n0.25 100 pau\n0.5 100 aa\n0.6 100 m\n0.75 100 aa\n"
+                                     "1.0 100 pau\n")
+    (tmp_path / "corpus.json").write_text(json.dumps([{"id": "a", "split": "test", "text": "ma"}]))
+    seen = []
+
+    def phonetic_to_fap(samples, rate, *, fps=30.0, text=None):
+        seen.append(text)
+        n = int(len(samples) / rate * fps)
+        t = (np.arange(n) + 0.5) / fps
+        jaw = np.where((t > 0.25) & (t < 0.75) & ~((t > 0.5) & (t < 0.6)), 300, 0)
+        return FapSequence.from_tracks({"open_jaw": jaw.astype(np.int64)}, fps)
+
+    fake = types.ModuleType("fapkit.speech.phonetic")
+    fake.phonetic_to_fap = phonetic_to_fap
+    monkeypatch.setitem(sys.modules, "fapkit.speech.phonetic", fake)
+    out = tmp_path / "r.json"
+    ev.real_main([str(tmp_path)], ["phonetic", "phonetic+text"], ["default"], None, 1, out)
+    assert seen == [None, "ma"]
+    res = json.loads(out.read_text())
+    for label in ("phonetic", "phonetic+text"):
+        m = res[f"{tmp_path.name} | {label}"]
+        assert m["pause"] == [m["pause"][1], m["pause"][1]] and m["pause"][1] > 0
+        assert m["bilabial"] == [1, 1] and m["r_mean"] > 0.8
+    assert "| phonetic+text |" in capsys.readouterr().out
