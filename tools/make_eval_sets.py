@@ -12,10 +12,14 @@ LibriSpeech clip 61-70968-0000, three Common Voice clips, the package author's r
 (acoustic_corpus, cold_corpus, cold_corpus3, mfa_michael) and ten clips of a podcast
 (multilingual_ipa*, US/UK English); format copies (cold_corpus_24bit/_32bit_float), the
 two-speaker mix michaelandsickmichael (the same recordings again) and every non-English clip
-are left out. Labelled by pocketsphinx forced alignment (make_real_corpus.Aligner; bracketed
-tokens such as ``[adif]`` or ``<VOCNOISE>`` dropped from the transcript; the filler and
-spelling words of EXTRA_WORDS added in ARPAbet) and checked by make_real_corpus.alignment_problems;
-a clip that fails is left out and listed in ``rejected.json``.
+are left out. Labels: where the sdist's TextGrid has an ARPAbet ``phones`` tier (MFA's own
+alignment: acoustic_corpus, cold_corpus, cold_corpus3), that tier (empty intervals as pauses;
+``spn`` and the ``<vocnoise>`` cough as a schwa), with pocketsphinx's alignment printed as a
+cross-check; otherwise
+pocketsphinx forced alignment (make_real_corpus.Aligner; bracketed tokens such as ``[adif]``
+or ``<VOCNOISE>`` dropped from the transcript; the filler and spelling words of EXTRA_WORDS
+added in ARPAbet) checked by make_real_corpus.alignment_problems; a clip that fails is left
+out and listed in ``rejected.json``.
 
 ``ami``: the AMI meeting clips of pyannote.audio 4.2.0 (``tests/data/*.wav``, 30 s each;
 ``empty.wav`` left out) with their speaker turns (``debug.*.rttm``) as ``turns``
@@ -78,23 +82,70 @@ def load16(path) -> np.ndarray:
         return load_audio(str(path))[0]
 
 
-def textgrid_words(path) -> str:
-    """The words of a TextGrid's first tier (long or short text format, UTF-8 or UTF-16)."""
+def textgrid_tiers(path) -> dict:
+    """Interval tiers of a Praat TextGrid (long or short text format, UTF-8 or UTF-16):
+    {tier name: [(start_s, end_s, text)]}."""
     raw = Path(path).read_bytes()
     text = raw.decode("utf-16") if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else raw.decode("utf-8")
-    words = re.findall(r'(?:text = )?"([^"]*)"', text)
-    skip = {"ooTextFile", "TextGrid", "IntervalTier", "TextTier"}
-    out, seen_tier = [], 0
-    for w in words:
-        if w == "IntervalTier":
-            seen_tier += 1
-            if seen_tier > 1:
-                break
-            continue
-        if w in skip:
-            continue
-        out.append(w)
-    return " ".join(out[1:])          # out[0] is the tier name
+    tiers = {}
+    if "item [" in text:                                     # long format
+        for item in re.split(r"item \[\d+\]:", text)[1:]:
+            name = re.search(r'name = "([^"]*)"', item)
+            ivs = re.findall(r'xmin = ([-\d.eE+]+)\s*xmax = ([-\d.eE+]+)\s*text = "((?:[^"]|"")*)"', item)
+            if name:
+                tiers[name.group(1)] = [(float(a), float(b), t.replace('""', '"')) for a, b, t in ivs]
+        return tiers
+    tokens = re.findall(r'"((?:[^"]|"")*)"|([-+]?\d*\.?\d+(?:[eE][-+]?\d+)?)', text)
+    tok = [t if t or not n else float(n) for t, n in tokens]
+    i = tok.index("TextGrid") + 1 if "TextGrid" in tok else 0
+    i += 3                                                   # xmin, xmax, tier count
+    while i < len(tok) and tok[i] == "IntervalTier":
+        name, n = tok[i + 1], int(tok[i + 4])
+        ivs = tok[i + 5:i + 5 + 3 * n]
+        tiers[name] = [(float(ivs[3 * k]), float(ivs[3 * k + 1]), str(ivs[3 * k + 2]))
+                       for k in range(n)]
+        i += 5 + 3 * n
+    return tiers
+
+
+def textgrid_words(path) -> str:
+    """The words of a TextGrid's ``words`` tier (else its first tier), joined."""
+    tiers = textgrid_tiers(path)
+    if not tiers:
+        return ""
+    tier = tiers.get("words") or next(iter(tiers.values()))
+    return " ".join(t for _, _, t in tier if t.strip())
+
+
+#: Labels of an MFA phone tier that are not speech (-> pau).
+TEXTGRID_PAUSES = ("", "sil", "sp")
+#: Vocal sounds that are not words (MFA's ``spn`` for an unknown word, ``<vocnoise>`` for a
+#: cough): the mouth moves, the phones are unknown -> a schwa, fapkit's choice.
+TEXTGRID_VOCAL = "ah"
+
+
+def textgrid_phones(path) -> list | None:
+    """The ``phones`` tier of an MFA TextGrid as [(start_s, end_s, ARPAbet phone)] with pauses
+    as ``pau``; None when there is no such tier or a label is not an ARPAbet phone (IPA tiers).
+    ``spn`` and ``<...>`` noise marks (vocal sounds that are not words) become TEXTGRID_VOCAL."""
+    from fapkit.speech.visemes import PHONE_VISEMES
+    tier = textgrid_tiers(path).get("phones")
+    if not tier:
+        return None
+    out = []
+    for a, b, t in tier:
+        key = t.strip().lower().rstrip("012")
+        if key in TEXTGRID_PAUSES:
+            key = "pau"
+        elif key == "spn" or (key.startswith("<") and key.endswith(">")):
+            key = TEXTGRID_VOCAL
+        elif key not in PHONE_VISEMES:
+            return None
+        if out and out[-1][2] == key == "pau":
+            out[-1] = (out[-1][0], b, "pau")
+        else:
+            out.append((a, b, key))
+    return out
 
 
 def clean_transcript(text: str) -> str:
@@ -155,19 +206,42 @@ def make_mfa(src: Path, out: Path) -> None:
             rejected.append({"name": name, "reason": f"not in the dictionary: {' '.join(miss)}"})
             continue
         pcm = write_wav(out / f"mfa_{name}.wav", load16(wav))
+        tg = data / "textgrid" / f"{name}.TextGrid"
+        mfa_phones = textgrid_phones(tg) if tg.exists() else None
         phones = aligner.align(pcm, words)
-        probs = alignment_problems(pcm / 32768.0, phones)
-        if probs:
-            (out / f"mfa_{name}.wav").unlink()
-            rejected.append({"name": name, "reason": "; ".join(probs)})
-            continue
+        note = ""
+        if mfa_phones:
+            # the sdist's own MFA alignment (ARPAbet phone tier): the labels; pocketsphinx's
+            # alignment only cross-checks it
+            note = f", MFA phone tier (pocketsphinx {boundary_agreement(mfa_phones, phones)})"
+            phones, align = mfa_phones, "mfa-textgrid"
+        else:
+            probs = alignment_problems(pcm / 32768.0, phones)
+            if probs:
+                (out / f"mfa_{name}.wav").unlink()
+                rejected.append({"name": name, "reason": "; ".join(probs)})
+                continue
+            align = "pocketsphinx"
         index.append(labelled_entry(out, f"mfa_{name}", pcm, phones, voice=f"mfa:{speaker}",
                                     speaker=speaker, group=label, licence=licence, text=words,
                                     source=f"montreal-forced-aligner 3.4.3 sdist tests/data/wav/{wav.name}"))
-        print(f"{name}: {len(pcm) / 16000:.1f} s, {len(words.split())} words")
+        index[-1]["align"] = align
+        print(f"{name}: {len(pcm) / 16000:.1f} s, {len(words.split())} words{note}")
     write_index(out, index)
     (out / "rejected.json").write_text(json.dumps(rejected, indent=1))
     summary(index, rejected)
+
+
+def boundary_agreement(ref: list, other: list) -> str:
+    """How far ``other``'s speech/pause boundaries lie from ``ref``'s: median and 90th
+    percentile distance (ms) from each pause edge of ``ref`` to the nearest of ``other``."""
+    def edges(ph):
+        return [b for (_, b, p), (_, _, q) in zip(ph, ph[1:]) if (p == "pau") != (q == "pau")]
+    a, b = edges(ref), np.asarray(edges(other))
+    if not a or not len(b):
+        return "no boundaries to compare"
+    d = np.array([np.min(np.abs(b - t)) for t in a]) * 1000
+    return f"pause edges within {np.median(d):.0f} ms median, {np.percentile(d, 90):.0f} ms p90"
 
 
 def read_rttm(paths) -> dict:

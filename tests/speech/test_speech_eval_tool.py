@@ -189,3 +189,23 @@ def test_real_main_scores_the_phonetic_methods_with_and_without_text(tmp_path, m
         assert m["pause"] == [m["pause"][1], m["pause"][1]] and m["pause"][1] > 0
         assert m["bilabial"] == [1, 1] and m["r_mean"] > 0.8
     assert "| phonetic+text |" in capsys.readouterr().out
+
+
+def test_textgrid_phone_tier_becomes_arpabet_phones_with_pauses(tmp_path):
+    short = tmp_path / "s.TextGrid"
+    short.write_text('File type = "ooTextFile"\nObject class = "TextGrid"\n\n0\n1\n<exists>\n2\n'
+                     '"IntervalTier"\n"words"\n0\n1\n2\n0\n0.3\n""\n0.3\n1\n"map"\n'
+                     '"IntervalTier"\n"phones"\n0\n1\n5\n0\n0.2\n""\n0.2\n0.3\n"sil"\n'
+                     '0.3\n0.5\n"M"\n0.5\n0.8\n"AE1"\n0.8\n1\n"spn"\n')
+    assert mes.textgrid_words(short) == "map"
+    assert mes.textgrid_phones(short) == [(0.0, 0.3, "pau"), (0.3, 0.5, "m"), (0.5, 0.8, "ae"),
+                                          (0.8, 1.0, mes.TEXTGRID_VOCAL)]
+    long = tmp_path / "l.TextGrid"
+    long.write_text('File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = 1\n'
+                    'tiers? <exists>\nsize = 1\nitem []:\n    item [1]:\n        class = '
+                    '"IntervalTier"\n        name = "phones"\n        xmin = 0\n        xmax = 1\n'
+                    '        intervals: size = 2\n        intervals [1]:\n            xmin = 0\n'
+                    '            xmax = 0.4\n            text = "ɑ"\n        intervals [2]:\n'
+                    '            xmin = 0.4\n            xmax = 1\n            text = ""\n')
+    assert mes.textgrid_tiers(long) == {"phones": [(0.0, 0.4, "ɑ"), (0.4, 1.0, "")]}
+    assert mes.textgrid_phones(long) is None                # an IPA tier is not used
