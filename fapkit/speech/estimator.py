@@ -1,7 +1,7 @@
 """The streaming speech-to-FAP estimator (paper sections 4 and 5) and its one-shot wrapper.
 
-Pipeline per block of 1/fps s: resample to 16 kHz (audio.StreamResampler) -> energy and LPC
-(features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
+Pipeline per block of 1/fps s: resample to 16 kHz (fapkit.audio.StreamResampler) -> energy and
+LPC (features) -> standardise, stack context -> network -> pause decay -> eq. 9 low-pass ->
 FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
 be fed in chunks of any size and the frames are the same as for one call on the whole signal.
 
@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import spec
+from .. import audio as audio_io, spec
 from ..errors import FapkitError
-from ..stream import FapFrame, FapSequence
+from ..stream import NUM_VISEME_FIELDS, FapSequence
 from . import audio, postprocess, visemes as vis
 from .features import FeatureExtractor
 from .network import OUTPUT_FAPS, load_network
 
 
-_EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32), np.zeros((0, 4), np.int32))
+_EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
+          np.zeros((0, NUM_VISEME_FIELDS), np.int32))
 
 
 class SpeechToFap:
@@ -57,8 +58,8 @@ class SpeechToFap:
         self.net = load_network(weights)
         self.fps = float(fps)
         self.visemes = bool(visemes)
-        self.rate = audio.check_rate(rate, source="SpeechToFap")
-        self.resampler = audio.StreamResampler(self.rate, audio.TARGET_RATE)
+        self.rate = audio.check_speech_rate(rate, source="SpeechToFap")
+        self.resampler = audio_io.StreamResampler(self.rate, audio.TARGET_RATE)
         self.fx = FeatureExtractor(self.fps, audio.TARGET_RATE)
         self.pause_floor_db, self.pause_relative_db = pause_floor_db, pause_relative_db
         self.decay = postprocess.PauseDecay(postprocess.decay_factor(self.fps, pause_tau))
@@ -68,7 +69,7 @@ class SpeechToFap:
         self._z0 = 0
         self._n_net = 0                     # frames through the network so far
         self._use_head = self.visemes and self.net.has_viseme_head
-        width = len(OUTPUT_FAPS) + (15 if self._use_head else 0)
+        width = len(OUTPUT_FAPS) + (spec.NUM_VISEMES if self._use_head else 0)
         self._p = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _p0 ..
         self._ppause = np.zeros(0, bool)
         self._p0 = 0
@@ -77,11 +78,6 @@ class SpeechToFap:
         self._done = False
         self._source = "SpeechToFap"
         self._clips = audio.ClipCounter(self._source)
-        self._mask = np.zeros(spec.NUM_FAPS, bool)
-        self._cols = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
-        self._mask[self._cols] = True
-        if self.visemes:
-            self._mask[spec.fap(1).index] = True
 
     @property
     def latency_frames(self) -> int:
@@ -128,7 +124,7 @@ class SpeechToFap:
         out_upto = self._n_net if final else self._n_net - 1
         if out_upto <= self._n_out:
             return (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
-                    np.zeros((0, 4), np.int32))
+                    np.zeros((0, NUM_VISEME_FIELDS), np.int32))
         i0 = self._n_out
         rows = self._p[i0 - self._p0:out_upto - self._p0]
         before = self._p[i0 - 1 - self._p0] if i0 > 0 else self._first
@@ -139,7 +135,7 @@ class SpeechToFap:
         values = postprocess.normalised_to_fapu(normalised)
         pause = self._ppause[i0 - self._p0:out_upto - self._p0]
         if not self.visemes:
-            vis_fields = np.zeros((len(values), 4), np.int32)
+            vis_fields = np.zeros((len(values), NUM_VISEME_FIELDS), np.int32)
         elif self._use_head:
             vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause)
         else:
@@ -152,19 +148,14 @@ class SpeechToFap:
         return np.arange(i0, out_upto, dtype=np.int64), values, vis_fields
 
     def _frames(self, numbers, values, vis_fields) -> list:
-        out = []
-        for k, n in enumerate(numbers):
-            v = np.zeros(spec.NUM_FAPS, np.int32)
-            v[self._cols] = values[k]
-            out.append(FapFrame(int(n), self._mask.copy(), v, vis_fields[k].copy()))
-        return out
+        return list(sequence_from_arrays(numbers, values, vis_fields, self.fps, self.visemes))
 
     def _check_chunk(self, chunk) -> np.ndarray:
         if self._done:
             raise FapkitError("SpeechToFap: feed() after flush(); make a new estimator")
         x = np.asarray(chunk)
         if x.ndim == 2:
-            x = audio.mix_to_mono(x, source="SpeechToFap.feed")
+            x = audio_io.mix_to_mono(x, source="SpeechToFap.feed")
         if x.size == 0:
             return np.zeros(0, np.float32)
         x = audio.check_samples(x, source=self._source, clip_warning=False)
@@ -208,16 +199,13 @@ class SpeechToFap:
 
 
 def sequence_from_arrays(numbers, values, vis_fields, fps, visemes=True, name="speech2fap") -> FapSequence:
-    """Build a FapSequence from estimator arrays (see ``SpeechToFap.feed_arrays``)."""
-    n = len(numbers)
-    full = np.zeros((n, spec.NUM_FAPS), np.int32)
-    mask = np.zeros((n, spec.NUM_FAPS), bool)
-    cols = [spec.fap(k).index for k in OUTPUT_FAPS]
-    full[:, cols] = values
-    mask[:, cols] = True
-    if visemes:
-        mask[:, spec.fap(1).index] = True
-    return FapSequence(fps, numbers, mask, full, np.asarray(vis_fields).reshape(n, 4), None, name)
+    """Build a FapSequence from estimator arrays (see ``SpeechToFap.feed_arrays``): frame
+    numbers int (k,), FAPU int (k, 5) of ``OUTPUT_FAPS``, FAP 1 fields int (k, 4) (sent only
+    when ``visemes``)."""
+    values = np.asarray(values)
+    return FapSequence.from_tracks({fap: values[:, j] for j, fap in enumerate(OUTPUT_FAPS)}, fps,
+                                   frame_numbers=numbers,
+                                   viseme=np.asarray(vis_fields) if visemes else None, name=name)
 
 
 def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=30.0,
@@ -227,7 +215,7 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=3
     Parameters
     ----------
     path_or_array : str, os.PathLike, file object, or array_like float (n,) / (n, channels)
-        An audio file (anything soundfile reads) or samples (full scale +-1).
+        An audio file (anything fapkit.audio.open_audio reads) or samples (full scale +-1).
     rate : int, optional
         Sample rate of an array (required for arrays, ignored for files).
     weights, fps, visemes, **kw
@@ -248,12 +236,12 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=3
             raise FapkitError("speech_to_fap: pass rate= (Hz) with an array of samples")
         x = np.asarray(path_or_array)
         source = "<array>"
-        x = audio.check_samples(audio.mix_to_mono(x), source=source)
+        x = audio.check_samples(audio_io.mix_to_mono(x), source=source)
         est = SpeechToFap(weights, fps, visemes, rate, **kw)
         name = "speech2fap"
     else:
         x, _ = audio.load_audio(path_or_array)
-        source = audio._name(path_or_array)
+        source = audio_io.audio_name(path_or_array)
         est = SpeechToFap(weights, fps, visemes, audio.TARGET_RATE, **kw)
         name = source.rsplit("/", 1)[-1]
     a = est.feed_arrays(x)
