@@ -21,6 +21,14 @@ or ``<VOCNOISE>`` dropped from the transcript; the filler and spelling words of 
 added in ARPAbet) checked by make_real_corpus.alignment_problems; a clip that fails is left
 out and listed in ``rejected.json``.
 
+``mfa-voice``: the author's short clips of the same sdist (``tests/data/wav/mfa_*.flac``,
+``falsetto*``, ``whisper*``: "montreal forced aligner" and a few sentences in many voice
+qualities: breaths, breathy, creaky, whisper, falsetto, hesitations, long stops) with the
+transcripts the sdist's ``tests/conftest.py`` gives them (its ``reference_transcripts``
+dictionary, read with ``ast``, not run). Clips whose transcript marks cut-off or hesitated
+words or laughter (``<...>``, ``[...]``) are left out (their audio holds sounds the words do
+not); the rest are labelled and checked as ``mfa``. The one source of real breaths here.
+
 ``ami``: the AMI meeting clips of pyannote.audio 4.2.0 (``tests/data/*.wav``, 30 s each;
 ``empty.wav`` left out) with their speaker turns (``debug.*.rttm``) as ``turns``
 [[start_s, end_s, speaker]] in each entry: no transcript, so no phones; pauses are found by
@@ -32,6 +40,8 @@ no labels at all; pauses from the energy only.
 
     python tools/make_eval_sets.py mfa /work/corpus/src/pypi/montreal_forced_aligner-3.4.3 \\
         -o /work/corpus/eval_mfa
+    python tools/make_eval_sets.py mfa-voice /work/corpus/src/pypi/montreal_forced_aligner-3.4.3 \\
+        -o /work/corpus/eval_mfa_voice
     python tools/make_eval_sets.py ami /work/corpus/src/pypi/pyannote_audio-4.2.0 -o /work/corpus/eval_ami
     python tools/make_eval_sets.py silero /work/corpus/src/pypi/silero_vad-6.3 -o /work/corpus/eval_silero
 """
@@ -244,6 +254,57 @@ def boundary_agreement(ref: list, other: list) -> str:
     return f"pause edges within {np.median(d):.0f} ms median, {np.percentile(d, 90):.0f} ms p90"
 
 
+def conftest_transcripts(conftest: Path) -> dict:
+    """The ``reference_transcripts`` dictionary of the MFA sdist's tests/conftest.py (a dict
+    literal returned by that fixture), read with ``ast`` (nothing is executed)."""
+    import ast
+    tree = ast.parse(conftest.read_text(encoding="utf-8"))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef) and node.name == "reference_transcripts":
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Return) and isinstance(sub.value, ast.Dict):
+                    return ast.literal_eval(sub.value)
+    raise SystemExit(f"make_eval_sets: no reference_transcripts dictionary in {conftest}")
+
+
+def make_mfa_voice(src: Path, out: Path) -> None:
+    data = src / "tests" / "data"
+    texts = conftest_transcripts(src / "tests" / "conftest.py")
+    aligner = Aligner()
+    for w, ph in EXTRA_WORDS.items():
+        if aligner.d.lookup_word(w) is None:
+            aligner.d.add_word(w, ph, True)
+    out.mkdir(parents=True, exist_ok=True)
+    index, rejected = [], []
+    for name, text in sorted(texts.items()):
+        wav = data / "wav" / f"{name}.flac"
+        if name in MFA_CLIPS or not wav.exists():
+            continue                    # mfa_michael is in the mfa set already
+        if re.search(r"[<\[]", text):
+            rejected.append({"name": name, "reason": "cut-off / hesitation / laughter marks"})
+            continue
+        words = clean_transcript(text)
+        miss = aligner.missing(words)
+        if miss:
+            rejected.append({"name": name, "reason": f"not in the dictionary: {' '.join(miss)}"})
+            continue
+        pcm = write_wav(out / f"mfav_{name}.wav", load16(wav))
+        phones = aligner.align(pcm, words)
+        probs = alignment_problems(pcm / 32768.0, phones)
+        if probs:
+            (out / f"mfav_{name}.wav").unlink()
+            rejected.append({"name": name, "reason": "; ".join(probs)})
+            continue
+        index.append(labelled_entry(out, f"mfav_{name}", pcm, phones, voice="mfa:mfa-author",
+                                    speaker="mfa-author", group="MFA author, voice qualities",
+                                    licence="MIT (package)", text=words,
+                                    source=f"montreal-forced-aligner 3.4.3 sdist tests/data/wav/{wav.name}"))
+        print(f"{name}: {len(pcm) / 16000:.1f} s, {words!r}")
+    write_index(out, index)
+    (out / "rejected.json").write_text(json.dumps(rejected, indent=1))
+    summary(index, rejected)
+
+
 def read_rttm(paths) -> dict:
     """{uri: [[start_s, end_s, speaker]]} from RTTM files."""
     turns: dict = {}
@@ -302,11 +363,12 @@ def summary(index, rejected) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("which", choices=("mfa", "ami", "silero"))
+    ap.add_argument("which", choices=("mfa", "mfa-voice", "ami", "silero"))
     ap.add_argument("src", type=Path, help="the unpacked sdist")
     ap.add_argument("-o", "--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    {"mfa": make_mfa, "ami": make_ami, "silero": make_silero}[args.which](args.src, args.out)
+    {"mfa": make_mfa, "mfa-voice": make_mfa_voice, "ami": make_ami,
+     "silero": make_silero}[args.which](args.src, args.out)
     return 0
 
 

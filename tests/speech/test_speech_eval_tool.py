@@ -209,3 +209,12 @@ def test_textgrid_phone_tier_becomes_arpabet_phones_with_pauses(tmp_path):
                     '            xmin = 0.4\n            xmax = 1\n            text = ""\n')
     assert mes.textgrid_tiers(long) == {"phones": [(0.0, 0.4, "ɑ"), (0.4, 1.0, "")]}
     assert mes.textgrid_phones(long) is None                # an IPA tier is not used
+
+
+def test_conftest_transcripts_are_read_without_running_the_file(tmp_path):
+    conftest = tmp_path / "conftest.py"
+    conftest.write_text('import sys\nraise SystemExit("must not run")\n\n'
+                        '@fixture\ndef reference_transcripts():\n'
+                        '    return {"mfa_breaths": "montreal forced aligner", "x": "<hes-a> b"}\n')
+    assert mes.conftest_transcripts(conftest) == {"mfa_breaths": "montreal forced aligner",
+                                                  "x": "<hes-a> b"}
