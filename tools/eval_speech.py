@@ -178,6 +178,8 @@ def main(argv=None) -> int:
                     help="methods scored on --set sets (default: all)")
     ap.add_argument("--plot", type=Path, help="PNG plots of the --set sets into this directory")
     ap.add_argument("--plot-clips", type=int, default=2, help="clips plotted per set")
+    ap.add_argument("--plot-id", action="append", default=[], metavar="ID",
+                    help="also plot this clip (corpus id); repeatable")
     ap.add_argument("--json", type=Path, help="write the --set numbers as JSON")
     ap.add_argument("--real", action="append", default=[])
     ap.add_argument("--weights", nargs="+", default=None,
@@ -203,7 +205,7 @@ def main(argv=None) -> int:
             # clipped clips (the 8-bit game audio at full scale) warn once per clip: noise here
             warnings.simplefilter("ignore", AudioWarning)
             real_main(args.sets, args.methods, args.weights or ["default"], args.plot,
-                      args.plot_clips, args.json)
+                      args.plot_clips, args.json, args.plot_id)
     if args.corpus is None:
         return 0
     args.weights = args.weights or ["default", "paper"]
@@ -583,7 +585,7 @@ def _f(v, fmt=".3f") -> str:
     return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, fmt)
 
 
-def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path) -> None:
+def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path, plot_ids=()) -> None:
     sets = {}
     for text in set_specs:
         path, split = parse_set(text)
@@ -639,7 +641,7 @@ def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path) -> N
         out = {f"{s} | {lab}": {k: v for k, v in m.items()} for (s, lab), m in results.items()}
         json_path.write_text(json.dumps(out, indent=1, default=float))
     if plot_dir:
-        plot_real(sets, runs, per_clip, plot_dir, plot_clips)
+        plot_real(sets, runs, per_clip, plot_dir, plot_clips, plot_ids)
 
 
 def headline(results: dict, labels: list) -> None:
@@ -665,8 +667,9 @@ def headline(results: dict, labels: list) -> None:
               + (f"{100 * np.mean(vis):.1f} % ({len(vis)} sets)" if vis else "-") + " |")
 
 
-def plot_real(sets, runs, per_clip, out: Path, n_clips: int) -> None:
-    """open_jaw of each method vs the reference, first ``n_clips`` labelled clips per set."""
+def plot_real(sets, runs, per_clip, out: Path, n_clips: int, ids=()) -> None:
+    """open_jaw of each method vs the reference: ``n_clips`` labelled clips per set (module
+    doc) and the clips named in ``ids``."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -675,7 +678,9 @@ def plot_real(sets, runs, per_clip, out: Path, n_clips: int) -> None:
     for name, clips in sets.items():
         # the labelled clips nearest 5 s (150 frames): long enough to show pauses, short
         # enough to read
-        for c in sorted([c for c in clips if "tg" in c], key=lambda c: abs(c["n"] - 150))[:n_clips]:
+        chosen = sorted([c for c in clips if "tg" in c], key=lambda c: abs(c["n"] - 150))[:n_clips]
+        chosen += [c for c in clips if c["id"] in ids and "tg" in c and c not in chosen]
+        for c in chosen:
             fig, ax = plt.subplots(figsize=(10, 3.6))
             t = c["times"]
             ref = c["tg"]["fap"][:, 0] * SCALE[0]
