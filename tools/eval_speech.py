@@ -40,7 +40,8 @@ against both.
     python tools/eval_speech.py /work/corpus/synth2 --real /work/corpus/real \\
         --weights paper context --reference-closure 0
 
-Real sets (issue 10): ``--set DIR`` (repeatable; ``DIR:SPLIT`` keeps one split of a corpus)
+Real sets (issue 10): ``--set DIR`` (repeatable; ``DIR:SPLIT`` keeps one split of a corpus,
+``DIR:KEY=VALUE`` the entries with that corpus.json value, e.g. ``eval_mfa:align=mfa-textgrid``)
 scores sets in the corpus layout of tools/make_real_corpus.py / make_eval_sets.py, per method
 (``--methods``: ``network`` = ``speech_to_fap(x, 16000)`` with each of ``--weights``,
 ``phonetic`` and ``phonetic+text`` = ``fapkit.speech.phonetic.phonetic_to_fap`` without and
@@ -332,11 +333,19 @@ FPS = 30.0
 
 
 def parse_set(text: str) -> tuple:
-    """``DIR`` or ``DIR:SPLIT`` -> (Path, split or None)."""
+    """``DIR``, ``DIR:SPLIT`` or ``DIR:KEY=VALUE`` -> (Path, filter or None): a filter keeps
+    the corpus.json entries whose ``split`` (or KEY) has that value."""
     if ":" in text and not Path(text).exists():
         d, split = text.rsplit(":", 1)
         return Path(d), split
     return Path(text), None
+
+
+def _keep(entry: dict, filt) -> bool:
+    if not filt:
+        return True
+    key, value = filt.split("=", 1) if "=" in filt else ("split", filt)
+    return str(entry.get(key)) == value
 
 
 def set_name(path: Path, split) -> str:
@@ -403,7 +412,7 @@ def load_real_set(path: Path, split=None) -> list:
     phones / tg (labelled sets) or turns, pause, speech (bool frame masks)."""
     out = []
     for e in corpus.read_index(path):
-        if split and e.get("split") != split:
+        if not _keep(e, split):
             continue
         x = corpus.load_wav16(path / f"{e['id']}.wav")
         n = corpus.n_blocks(len(x), FPS)

@@ -131,6 +131,7 @@ def test_load_real_set_reads_labelled_and_turn_sets(tmp_path):
     assert clips[1]["pause"][:7].all() and not clips[1]["pause"][7:25].any()
     assert clips[1]["speech"][13:21].all() and not clips[1]["speech"][:12].any()
     assert [c["id"] for c in ev.load_real_set(tmp_path, "test")] == ["a"]
+    assert [c["id"] for c in ev.load_real_set(tmp_path, "text=ah")] == ["a"]
 
 
 def test_conditions_levels_noise_and_codec_realignment():
