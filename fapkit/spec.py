@@ -154,6 +154,21 @@ class Viseme:
 
 
 @dataclass(frozen=True)
+class MouthShape:
+    """A mouth shape of the cue formats (Rhubarb Lip Sync's A-H and X; spec/mouth_cues.csv).
+
+    visemes : names of the visemes (visemes.csv) this shape stands for; every viseme is in
+        exactly one shape
+    fap1_viseme : number of the viseme FAP 1 carries for this shape
+    """
+    shape: str
+    description: str
+    phonemes: str
+    visemes: tuple
+    fap1_viseme: int
+
+
+@dataclass(frozen=True)
 class Expression:
     number: int
     name: str
@@ -295,6 +310,13 @@ def visemes() -> tuple:
 def viseme(key) -> Viseme:
     """A viseme by number (0..14) or name ("aa", "PP", case-sensitive first, then not)."""
     return _lookup(visemes(), key, "viseme")
+
+
+@lru_cache(maxsize=None)
+def mouth_shapes() -> tuple:
+    """The 9 mouth shapes of the cue formats, A-H then X (spec/mouth_cues.csv)."""
+    return tuple(MouthShape(r["shape"], r["description"], r["phonemes"], r["visemes"],
+                            viseme(r["fap1_viseme"]).number) for r in _tables.MOUTH_SHAPES)
 
 
 @lru_cache(maxsize=None)

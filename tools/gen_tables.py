@@ -47,6 +47,7 @@ TABLES = {
     "high_level_fields.csv": ("HIGH_LEVEL_FIELDS", {"fap": _INT, "index": _INT, "min": _INT,
                                                     "max": _INT, "p_range": _opt_int}),
     "bifs_aliases.csv": ("BIFS_ALIASES", {"fap": _INT}),
+    "mouth_cues.csv": ("MOUTH_SHAPES", {"visemes": _points}),
 }
 
 

@@ -50,8 +50,11 @@ _FORMATS: dict = {}
 #: Files fapkit knows but that are not FAP streams: (sniff, what it is), so that reading one
 #: says what it is and where it belongs instead of only "not a FAP stream".
 _NOT_STREAMS: list = []
-#: Modules that register on import: the two codecs, and fdp for the face files it knows.
-_BUILTIN = ("fapkit.io.fap_text", "fapkit.io.fba", "fapkit.io.fdp")
+#: Modules that register on import: the two codecs, fdp for the face files it knows, then the
+#: interchange formats (viseme curves, mouth cues, CSV; issue 14).
+_BUILTIN = ("fapkit.io.fap_text", "fapkit.io.fba", "fapkit.io.fdp", "fapkit.io.visemes_json",
+            "fapkit.io.visemes_csv", "fapkit.io.rhubarb_tsv", "fapkit.io.rhubarb_json",
+            "fapkit.io.moho_dat", "fapkit.io.fap_csv")
 
 
 def register_format(fmt: Format) -> None:
@@ -119,10 +122,9 @@ def detect_format(head: bytes, name: str = "") -> Format:
         if fmt.sniff(head):
             return fmt
     known_formats = formats()
-    ext = Path(name).suffix.lower()
-    for fmt in known_formats:
-        if ext in fmt.extensions:
-            return fmt
+    by_ext = _by_extension(name)
+    if by_ext:
+        return by_ext[0]
     known = ", ".join(f"{f.name} ({'/'.join(f.extensions)})" for f in known_formats)
     for sniff, what, kind in _NOT_STREAMS:
         if sniff(head):
@@ -141,12 +143,29 @@ def format_for_output(name: str, format: str | None = None) -> Format:
     if format:
         return get_format(format)
     ext = Path(name).suffix.lower()
-    for fmt in _formats_in_order():
-        if ext in fmt.extensions:
-            return fmt
+    by_ext = _by_extension(name)
+    if len(by_ext) == 1:
+        return by_ext[0]
+    if by_ext:
+        raise UnknownFormatError(f"{name}: {len(by_ext)} formats write {ext!r} files; name one with "
+                                 f"--format: {', '.join(f.name for f in by_ext)}")
     raise UnknownFormatError(f"{name}: cannot tell the output format from the extension {ext!r}; "
                              f"use one of {', '.join(e for f in formats() for e in f.extensions)} "
                              "or name the format explicitly")
+
+
+def _by_extension(name: str) -> list:
+    """The formats whose longest extension matching the end of ``name`` is the longest of all
+    (``x.visemes.json`` is visemes-json alone, ``x.json`` any JSON format)."""
+    lower = str(name).lower()
+    best, found = 0, []
+    for fmt in _formats_in_order():
+        length = max((len(e) for e in fmt.extensions if lower.endswith(e)), default=0)
+        if length and length > best:
+            best, found = length, [fmt]
+        elif length and length == best:
+            found.append(fmt)
+    return found
 
 
 def read(path_or_file, format: str | None = None, **kw):
