@@ -1,0 +1,111 @@
+"""FAP values per frame as CSV (fapkit.io.fap_csv). pandas is not in the test environment here,
+so the file is checked with the csv module as a spreadsheet would see it; with pandas
+installed, ``read_csv`` is checked too."""
+import csv
+import io
+
+import numpy as np
+import pytest
+
+import fapkit
+from fapkit import spec
+from fapkit.errors import DecodeError
+from fapkit.io import registry
+from fapkit.io.fap_csv import decode_fap_csv, encode_fap_csv
+from fapkit.stream import FapSequence
+
+# Hand-annotated: 25 fps (0.04 s per frame); frame 0 sends FAP 1 (aa 63) and open_jaw 100;
+# frame 1 sends only open_jaw -20; frame 3 sends FAP 1 (PP/sil blend 10), lower_t_midlip 5.
+CANONICAL = (b"frame,time,viseme_select1,viseme_select2,viseme_blend,viseme_def,open_jaw,lower_t_midlip\n"
+             b"0,0.0,10,10,63,0,100,\n"
+             b"1,0.04,,,,,-20,\n"
+             b"3,0.12,1,0,10,1,,5\n")
+
+
+def _all_faps(fps=25.0):
+    """Every low-level FAP at its coding minimum, 0 and maximum (spec/faps.csv, in FAPU), with
+    FAP 1 and 2 sent in the middle frame; frame numbers with a gap."""
+    lo = spec.bound_column("i_min") * spec.quant_steps()
+    hi = spec.bound_column("i_max") * spec.quant_steps()
+    values = np.stack([lo, np.zeros(68), hi]).astype(np.int64)
+    mask = np.ones((3, 68), bool)
+    mask[[0, 2], :2] = False
+    vis = np.array([[0] * 4, [3, 7, 40, 1], [0] * 4])
+    expr = np.array([[0] * 6, [2, 63, 5, 10, 1, 0], [0] * 6])
+    return FapSequence(fps, [0, 1, 5], mask, values, vis, expr, name="all")
+
+
+def test_canonical_file_reads_as_annotated_and_writes_back_byte_identical(tmp_path):
+    seq = decode_fap_csv(CANONICAL)
+    assert seq.fps == 25 and seq.frame_numbers.tolist() == [0, 1, 3]
+    assert seq.mask[:, 0].tolist() == [True, False, True]
+    assert seq.viseme.tolist() == [[10, 10, 63, 0], [0, 0, 0, 0], [1, 0, 10, 1]]
+    jaw = seq.track("open_jaw")
+    assert jaw.tolist() == [100, -20, None]
+    assert seq.track("lower_t_midlip").tolist() == [None, None, 5]
+    p = tmp_path / "talk.csv"
+    p.write_bytes(CANONICAL)
+    fapkit.write(fapkit.read(p), tmp_path / "back.csv", format="fap-csv")
+    assert (tmp_path / "back.csv").read_bytes() == CANONICAL
+
+
+@pytest.mark.parametrize("fps", [25.0, 30000 / 1001, 24.0, 100.0])
+def test_round_trip_of_every_fap_at_min_zero_max_is_exact(fps):
+    seq = _all_faps(fps)
+    back = decode_fap_csv(encode_fap_csv(seq))
+    assert back == seq and back.fps == fps
+
+
+def test_empty_stream_and_a_stream_of_no_faps():
+    assert decode_fap_csv(encode_fap_csv(FapSequence.empty(30))).n_frames == 0
+    seq = FapSequence(25, [0, 1], np.zeros((2, 68), bool), np.zeros((2, 68)))
+    assert decode_fap_csv(encode_fap_csv(seq)) == seq
+
+
+def test_a_spreadsheet_sees_the_fap_names_and_empty_cells():
+    rows = list(csv.DictReader(io.StringIO(encode_fap_csv(_all_faps()).decode())))
+    assert len(rows) == 3 and rows[1]["open_jaw"] == "0" and rows[0]["viseme_select1"] == ""
+    assert list(rows[0])[:2] == ["frame", "time"]
+    assert [k for k in rows[0] if k in {f.name for f in spec.low_level_faps()}] == \
+        [f.name for f in spec.low_level_faps()]
+    assert rows[2]["time"] == "0.2"
+
+
+def test_pandas_read_csv():
+    pd = pytest.importorskip("pandas")
+    df = pd.read_csv(io.BytesIO(encode_fap_csv(_all_faps())))
+    assert df["open_jaw"].tolist()[1] == 0 and pd.isna(df["viseme_select1"][0])
+
+
+def test_content_detection():
+    assert registry.detect_format(CANONICAL, "x.txt").name == "fap-csv"
+    assert registry.detect_format(b"frame,time\n", "").name == "fap-csv"
+    # a header cut by the 4 KiB the registry looks at still counts
+    assert registry.get_format("fap-csv").sniff(b"frame,time,open_jaw,lower_t_mid")
+    assert not registry.get_format("fap-csv").sniff(b"frame,time,speed\n")
+
+
+@pytest.mark.parametrize("body, message", [
+    (b"", r"f.csv: the file is empty, expected a header 'frame,time,<FAP names>'"),
+    (b"time,frame\n", r"f.csv, line 1: expected the header to start with 'frame,time'"),
+    (b"frame,time,open_mouth\n", r"f.csv, line 1: unknown column 'open_mouth'"),
+    (b"frame,time,open_jaw,open_jaw\n", r"f.csv, line 1: a FAP column appears twice"),
+    (b"frame,time,viseme_select1\n", r"f.csv, line 1: FAP 1 needs all of viseme_select1, viseme_select2"),
+    (b"frame,time,open_jaw\n0,0.0\n", r"f.csv, line 2: expected 3 comma-separated cells, got 2"),
+    (b"frame,time,open_jaw\n0,0.0,1.5\n", r"f.csv, line 2: expected an integer value of open_jaw, got '1.5'"),
+    (b"frame,time,viseme_select1,viseme_select2,viseme_blend,viseme_def\n0,0.0,1,,,\n",
+     r"f.csv, line 2: expected all of viseme_select1, .* or none"),
+    (b"frame,time,open_jaw\n2,0.08,1\n1,0.04,1\n", r"f.csv, line 3: expected increasing frame numbers, got 1 after 2"),
+    (b"frame,time,open_jaw\n0,0.0,9999999999\n", r"f.csv, line 2: a value does not fit in 32 bits"),
+])
+def test_error_paths(body, message):
+    with pytest.raises(DecodeError, match=message):
+        decode_fap_csv(body, "f.csv")
+
+
+def test_info(tmp_path, capsys):
+    from fapkit.cli.main import main
+    p = tmp_path / "talk.csv"
+    p.write_bytes(CANONICAL)
+    assert main(["info", str(p)]) == 0
+    assert "fap-csv, 3 frames at 25 fps" in capsys.readouterr().out
