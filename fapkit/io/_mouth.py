@@ -7,12 +7,14 @@ viseme (select1 = select2, blend 63), and a viseme shows the shape that stands f
 """
 from __future__ import annotations
 
+import os
 import warnings
 
 import numpy as np
 
 from .. import spec
-from ..errors import DecodeError, FormatWarning
+from .._files import OutputWriter, check_output, open_output
+from ..errors import DecodeError, EncodeError, FormatWarning
 from ..stream import NUM_VISEME_FIELDS, FapSequence
 
 #: viseme_blend's largest value: weight of viseme_select1 = blend / BLEND_MAX
@@ -83,34 +85,52 @@ def canonical_viseme_fields(fields: np.ndarray) -> np.ndarray:
     return weights_to_fields(w) if len(fields) else np.zeros((0, NUM_VISEME_FIELDS), np.int32)
 
 
-def dominant_visemes(seq: FapSequence) -> np.ndarray:
+def dominant_visemes(seq: FapSequence, before: int = -1) -> np.ndarray:
     """The viseme a player shows most of at each frame, int (n,): FAP 1 held from the last
-    frame that sent it (the standard's player semantics), -1 before the first."""
+    frame that sent it (the standard's player semantics); ``before`` (-1: none) where no frame
+    up to it sent FAP 1 (the viseme held from earlier frames, for a stream seen in chunks)."""
     last = seq.last_sent_rows()[:, 0]
     s1, s2, blend = seq.viseme[:, 0], seq.viseme[:, 1], seq.viseme[:, 2]
     # select1 wins a tie, as weights_to_fields puts the heavier (or first) viseme there
     dom = np.where(2 * blend >= BLEND_MAX, s1, s2)
-    return np.where(last >= 0, dom[np.maximum(last, 0)], -1)
+    return np.where(last >= 0, dom[np.maximum(last, 0)], before)
 
 
-def stream_to_cues(seq: FapSequence) -> list:
-    """Mouth cues of a stream: ``[(start_frame, shape), ...]`` at each change of shape, in
-    frames of ``seq.fps`` (the first at frame 0: rest until the stream begins), and the end
-    frame (the frame after the last). Frames before FAP 1 is first sent are at rest."""
-    if not len(seq):
-        return [(0, REST_SHAPE)], 0
-    of = _shape_of_viseme()
-    dom = dominant_visemes(seq)
-    shapes = [REST_SHAPE if d < 0 else of[int(d)] for d in dom]
-    frames = seq.frame_numbers
-    cues = []
-    if frames[0] > 0:
-        cues.append((0, REST_SHAPE))
-    # (a gap in the frame numbers holds the shape before it, as a player does)
-    for fn, shape in zip(frames, shapes):
-        if not cues or cues[-1][1] != shape:
-            cues.append((int(fn), shape))
-    return cues, int(frames[-1]) + 1
+class CueTracker:
+    """Mouth cues of a stream seen in chunks (frames in order): ``add(chunk)`` returns the new
+    cues ``[(start_frame, shape), ...]`` at each change of shape (the first at frame 0: rest
+    until the stream begins; frames before FAP 1 is first sent are at rest, and a gap in the
+    frame numbers holds the shape before it, as a player does); ``end`` is the frame after the
+    last one added."""
+
+    def __init__(self):
+        self._of = _shape_of_viseme()
+        self._held, self.shape, self.end = -1, None, 0
+
+    def add(self, chunk: FapSequence) -> list:
+        if not len(chunk):
+            return []
+        dom = dominant_visemes(chunk, self._held)
+        self._held = int(dom[-1])
+        cues = []
+        if self.shape is None and chunk.frame_numbers[0] > 0:
+            cues.append((0, REST_SHAPE))
+            self.shape = REST_SHAPE
+        for fn, d in zip(chunk.frame_numbers.tolist(), dom.tolist()):
+            shape = REST_SHAPE if d < 0 else self._of[d]
+            if shape != self.shape:
+                cues.append((fn, shape))
+                self.shape = shape
+        self.end = int(chunk.frame_numbers[-1]) + 1
+        return cues
+
+
+def stream_to_cues(seq: FapSequence) -> tuple:
+    """Mouth cues of a whole stream (``CueTracker``): ``([(start_frame, shape), ...], end)``
+    in frames of ``seq.fps``; a stream of no frames is one rest cue at 0."""
+    tracker = CueTracker()
+    cues = tracker.add(seq)
+    return (cues or [(0, REST_SHAPE)]), tracker.end
 
 
 def cues_to_stream(cues, end_frame: int, fps: float, name: str = "fapkit", source: str = "<stream>",
@@ -140,3 +160,46 @@ def cues_to_stream(cues, end_frame: int, fps: float, name: str = "fapkit", sourc
     mask[:, 0] = True
     return FapSequence(fps, np.arange(n), mask, np.zeros((n, spec.NUM_FAPS), np.int32), fields,
                        name=name)
+
+
+class LineWriter(OutputWriter):
+    """Base of the streaming writers of the line-based cue and curve formats (``open_writer``):
+    ``head`` once, ``lines(chunk)`` per chunk, ``tail()`` at ``close``. The output is what the
+    format's encoder gives for all the chunks at once; a path appears only at ``close``."""
+
+    format_name = ""
+
+    def __init__(self, path_or_file, fps, name=None, **opts):
+        if opts:
+            raise EncodeError(f"the {self.format_name} writer takes no options, got {', '.join(opts)}")
+        f = float(fps)
+        if not (np.isfinite(f) and f > 0):
+            raise EncodeError(f"frame rate {fps!r} is not a positive number")
+        if isinstance(path_or_file, (str, os.PathLike)):
+            check_output(path_or_file)         # refuse before any frame is computed
+        self.fps, self.name, self._closed = f, name, False
+        self._out = open_output(path_or_file)
+        self._out.file.write(self.head())
+
+    def head(self) -> bytes:
+        return b""
+
+    def write(self, chunk: FapSequence) -> None:
+        if self._closed:
+            raise EncodeError(f"{self.format_name} writer: write after close")
+        if chunk.fps != self.fps:
+            raise EncodeError(f"{self.format_name} writer: a chunk at {chunk.fps:g} fps in a stream "
+                              f"at {self.fps:g} fps")
+        self._out.file.write(self.lines(chunk))
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._out.file.write(self.tail())
+        self._out.commit()
+
+    def abort(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._out.discard()

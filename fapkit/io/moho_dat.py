@@ -47,7 +47,34 @@ def encode_moho_dat(seq: FapSequence) -> bytes:
     cues, end = _mouth.stream_to_cues(seq)
     if cues[-1][1] != _mouth.REST_SHAPE:
         cues.append((end, _mouth.REST_SHAPE))
-    return (MAGIC + "\n" + "".join(f"{f + 1} {s}\n" for f, s in cues)).encode("ascii")
+    return MAGIC.encode() + b"\n" + _cue_lines(cues)
+
+
+def _cue_lines(cues) -> bytes:
+    return "".join(f"{f + 1} {s}\n" for f, s in cues).encode("ascii")
+
+
+class MohoDatWriter(_mouth.LineWriter):
+    """Streaming writer (``open_writer``): the output is ``encode_moho_dat`` of all the chunks."""
+
+    format_name = "moho-dat"
+
+    def __init__(self, path_or_file, fps, name=None, **opts):
+        self._cues = _mouth.CueTracker()
+        super().__init__(path_or_file, fps, name, **opts)
+
+    def head(self) -> bytes:
+        return MAGIC.encode() + b"\n"
+
+    def lines(self, chunk) -> bytes:
+        return _cue_lines(self._cues.add(chunk))
+
+    def tail(self) -> bytes:
+        if self._cues.shape is None:
+            return _cue_lines([(0, _mouth.REST_SHAPE)])
+        if self._cues.shape != _mouth.REST_SHAPE:
+            return _cue_lines([(self._cues.end, _mouth.REST_SHAPE)])
+        return b""
 
 
 def sniff(head: bytes) -> bool:
@@ -65,4 +92,5 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("moho-dat", (".dat",), sniff, _reader, _writer,
-                       "Moho switch data of mouth shapes A-H/X (MohoSwitch1, 1-based frames)"))
+                       "Moho switch data of mouth shapes A-H/X (MohoSwitch1, 1-based frames)",
+                       open_writer=MohoDatWriter))

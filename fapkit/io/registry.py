@@ -50,11 +50,12 @@ _FORMATS: dict = {}
 #: Files fapkit knows but that are not FAP streams: (sniff, what it is), so that reading one
 #: says what it is and where it belongs instead of only "not a FAP stream".
 _NOT_STREAMS: list = []
-#: Modules that register on import: the two codecs, fdp for the face files it knows, then the
-#: interchange formats (viseme curves, mouth cues, CSV; issue 14).
-_BUILTIN = ("fapkit.io.fap_text", "fapkit.io.fba", "fapkit.io.fdp", "fapkit.io.visemes_json",
-            "fapkit.io.visemes_csv", "fapkit.io.rhubarb_tsv", "fapkit.io.rhubarb_json",
-            "fapkit.io.moho_dat", "fapkit.io.fap_csv")
+#: Modules that register on import: the two codecs, fdp for the face files it knows, and the
+#: interchange formats of issue 14 (viseme curves, mouth cues, CSV), which come before the
+#: bitstream codec so that detecting one of these text files does not load it (and numba).
+_BUILTIN = ("fapkit.io.fap_text", "fapkit.io.visemes_json", "fapkit.io.visemes_csv",
+            "fapkit.io.rhubarb_tsv", "fapkit.io.rhubarb_json", "fapkit.io.moho_dat",
+            "fapkit.io.fap_csv", "fapkit.io.fba", "fapkit.io.fdp")
 
 
 def register_format(fmt: Format) -> None:

@@ -46,7 +46,32 @@ def encode_rhubarb_tsv(seq: FapSequence) -> bytes:
     cues, end = _mouth.stream_to_cues(seq)
     if cues[-1][1] != _mouth.REST_SHAPE:
         cues.append((end, _mouth.REST_SHAPE))
-    return "".join(f"{cue_time(f, seq.fps)}\t{s}\n" for f, s in cues).encode("ascii")
+    return _cue_lines(cues, seq.fps)
+
+
+def _cue_lines(cues, fps) -> bytes:
+    return "".join(f"{cue_time(f, fps)}\t{s}\n" for f, s in cues).encode("ascii")
+
+
+class RhubarbTsvWriter(_mouth.LineWriter):
+    """Streaming writer (``open_writer``): each cue is written when its shape starts; the output
+    is ``encode_rhubarb_tsv`` of all the chunks."""
+
+    format_name = "rhubarb-tsv"
+
+    def __init__(self, path_or_file, fps, name=None, **opts):
+        self._cues = _mouth.CueTracker()
+        super().__init__(path_or_file, fps, name, **opts)
+
+    def lines(self, chunk) -> bytes:
+        return _cue_lines(self._cues.add(chunk), self.fps)
+
+    def tail(self) -> bytes:
+        if self._cues.shape is None:                 # no frames: one rest cue
+            return _cue_lines([(0, _mouth.REST_SHAPE)], self.fps)
+        if self._cues.shape != _mouth.REST_SHAPE:
+            return _cue_lines([(self._cues.end, _mouth.REST_SHAPE)], self.fps)
+        return b""
 
 
 def _check_fps(fps, source) -> float:
@@ -71,4 +96,5 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("rhubarb-tsv", (".tsv",), sniff, _reader, _writer,
-                       "Rhubarb Lip Sync mouth cues, TSV (start seconds TAB shape A-H/X)"))
+                       "Rhubarb Lip Sync mouth cues, TSV (start seconds TAB shape A-H/X)",
+                       open_writer=RhubarbTsvWriter))

@@ -67,11 +67,28 @@ def decode_visemes_csv(data: bytes, source: str = "<bytes>", *, fps: float | Non
 
 def encode_visemes_csv(seq: FapSequence) -> bytes:
     """Viseme-weight CSV (bytes) of a stream's FAP 1."""
+    return (HEADER + "\n").encode("ascii") + _rows(seq)
+
+
+def _rows(seq: FapSequence) -> bytes:
     w = _mouth.viseme_weights(seq)
-    out = [HEADER]
-    for fn, row in zip(seq.frame_numbers.tolist(), w.tolist()):
-        out.append(",".join([str(fn), format_time(fn, seq.fps)] + [format_weight(x) for x in row]))
-    return ("\n".join(out) + "\n").encode("ascii")
+    return "".join(",".join([str(fn), format_time(fn, seq.fps)] + [format_weight(x) for x in row])
+                   + "\n" for fn, row in zip(seq.frame_numbers.tolist(), w.tolist())).encode("ascii")
+
+
+class VisemesCsvWriter(_mouth.LineWriter):
+    """Streaming writer (``open_writer``): the output is ``encode_visemes_csv`` of all the chunks."""
+
+    format_name = "visemes-csv"
+
+    def head(self) -> bytes:
+        return (HEADER + "\n").encode("ascii")
+
+    def lines(self, chunk) -> bytes:
+        return _rows(chunk)
+
+    def tail(self) -> bytes:
+        return b""
 
 
 def sniff(head: bytes) -> bool:
@@ -89,4 +106,5 @@ def _writer(seq, f, **kw):
 
 
 register_format(Format("visemes-csv", (".csv",), sniff, _reader, _writer,
-                       "viseme curves, CSV: per frame the weights of the 15 MPEG-4 visemes"))
+                       "viseme curves, CSV: per frame the weights of the 15 MPEG-4 visemes",
+                       open_writer=VisemesCsvWriter))

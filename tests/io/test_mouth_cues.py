@@ -7,7 +7,7 @@ import pytest
 
 import fapkit
 from fapkit import spec
-from fapkit.errors import DecodeError, FormatWarning, UnknownFormatError
+from fapkit.errors import DecodeError, EncodeError, FormatWarning, UnknownFormatError
 from fapkit.io import _mouth, registry
 from fapkit.stream import FapSequence
 
@@ -125,3 +125,40 @@ def test_open_writer_gathers_for_each_new_format(tmp_path):
         ref = io.BytesIO()
         fapkit.write(seq, ref, format=fmt)
         assert (tmp_path / name).read_bytes() == ref.getvalue(), fmt
+
+
+@pytest.mark.parametrize("fmt, name", [("rhubarb-tsv", "a.tsv"), ("moho-dat", "a.dat"),
+                                       ("visemes-csv", "a.csv")])
+def test_streaming_writers_match_the_whole_stream_encoders_in_any_chunking(tmp_path, fmt, name):
+    seq = random_visemes(97, seed=4)
+    seq.mask[10:20, 0] = False              # frames that hold the viseme of an earlier chunk
+    seq = FapSequence(seq.fps, seq.frame_numbers + 3, seq.mask, seq.values, seq.viseme)
+    ref = io.BytesIO()
+    fapkit.write(seq, ref, format=fmt)
+    assert type(registry.open_writer(io.BytesIO(), 30, format=fmt)).__name__.endswith("Writer")
+    for cuts in ([], [1], [5, 12, 15, 60], list(range(1, 97))):
+        out = tmp_path / name
+        with registry.open_writer(out, seq.fps, format=fmt) as w:
+            for a, b in zip([0] + cuts, cuts + [len(seq)]):
+                w.write(seq[a:b])
+        assert out.read_bytes() == ref.getvalue(), (fmt, cuts)
+
+
+@pytest.mark.parametrize("fmt", ["rhubarb-tsv", "moho-dat", "visemes-csv"])
+def test_streaming_writer_abort_leaves_nothing_and_empty_streams_match(tmp_path, fmt):
+    out = tmp_path / "x.out"
+    with pytest.raises(RuntimeError):
+        with registry.open_writer(out, 30, format=fmt) as w:
+            w.write(random_visemes(10))
+            raise RuntimeError("stop")
+    assert list(tmp_path.iterdir()) == []
+    with registry.open_writer(out, 30, format=fmt):
+        pass
+    ref = io.BytesIO()
+    fapkit.write(FapSequence.empty(30), ref, format=fmt)
+    assert out.read_bytes() == ref.getvalue()
+    with pytest.raises(EncodeError, match="a chunk at 25 fps in a stream at 30 fps"):
+        with registry.open_writer(io.BytesIO(), 30, format=fmt) as w:
+            w.write(random_visemes(3, fps=25.0))
+    with pytest.raises(EncodeError, match="takes no options"):
+        registry.open_writer(io.BytesIO(), 30, format=fmt, level=3)

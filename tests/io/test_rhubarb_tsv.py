@@ -75,3 +75,19 @@ def test_info(tmp_path, capsys):
     p.write_bytes(CANONICAL)
     assert main(["info", str(p)]) == 0
     assert "rhubarb-tsv, 16 frames at 30 fps" in capsys.readouterr().out
+
+
+def test_reading_cues_loads_neither_the_bitstream_codec_nor_numba(tmp_path):
+    # the cue and curve formats are detected before the bitstream codec (registry._BUILTIN)
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    p = tmp_path / "talk.tsv"
+    p.write_bytes(CANONICAL)
+    code = (f"import fapkit, sys, json\nfapkit.read({str(p)!r})\n"
+            "print(json.dumps([m for m in ('numba', 'fapkit.io.fba') if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=root, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
