@@ -148,8 +148,8 @@ def format_for_output(name: str, format: str | None = None) -> Format:
     if len(by_ext) == 1:
         return by_ext[0]
     if by_ext:
-        raise UnknownFormatError(f"{name}: {len(by_ext)} formats write {ext!r} files; name one with "
-                                 f"--format: {', '.join(f.name for f in by_ext)}")
+        raise UnknownFormatError(f"{name}: {len(by_ext)} formats write {ext!r} files; name the format: "
+                                 f"{', '.join(f.name for f in by_ext)}")
     raise UnknownFormatError(f"{name}: cannot tell the output format from the extension {ext!r}; "
                              f"use one of {', '.join(e for f in formats() for e in f.extensions)} "
                              "or name the format explicitly")

@@ -97,7 +97,7 @@ def test_output_format_by_extension(name, fmt):
 @pytest.mark.parametrize("name, choices", [("a.csv", "visemes-csv, fap-csv"),
                                            ("a.json", "visemes-json, rhubarb-json")])
 def test_csv_or_json_without_format_is_an_error_listing_the_choices(name, choices):
-    with pytest.raises(UnknownFormatError, match=f"{name}: 2 formats write .* --format: {choices}$"):
+    with pytest.raises(UnknownFormatError, match=f"{name}: 2 formats write .* name the format: {choices}$"):
         registry.format_for_output(name)
     with pytest.raises(UnknownFormatError, match=choices):
         fapkit.write(random_visemes(5), name)
