@@ -3,13 +3,15 @@ so the file is checked with the csv module as a spreadsheet would see it; with p
 installed, ``read_csv`` is checked too."""
 import csv
 import io
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import fapkit
 from fapkit import spec
-from fapkit.errors import DecodeError
+from fapkit.errors import DecodeError, FapkitWarning
 from fapkit.io import registry
 from fapkit.io.fap_csv import decode_fap_csv, encode_fap_csv
 from fapkit.stream import FapSequence
@@ -109,3 +111,20 @@ def test_info(tmp_path, capsys):
     p.write_bytes(CANONICAL)
     assert main(["info", str(p)]) == 0
     assert "fap-csv, 3 frames at 25 fps" in capsys.readouterr().out
+
+
+CORPUS = Path(__file__).resolve().parents[2] / ".." / "shared" / "fap_corpus"
+
+
+def _corpus():
+    return sorted(p.name for p in CORPUS.glob("*.fap")) if CORPUS.is_dir() else []
+
+
+@pytest.mark.skipif(not CORPUS.is_dir(), reason="../shared/fap_corpus not present")
+@pytest.mark.parametrize("name", _corpus())
+def test_every_corpus_stream_round_trips_exactly(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FapkitWarning)   # the corpus's own deviations
+        seq = fapkit.read(CORPUS / name)
+    back = decode_fap_csv(encode_fap_csv(seq))
+    assert back == seq and back.fps == seq.fps
