@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import fapkit
 from fapkit import spec
@@ -128,3 +130,19 @@ def test_every_corpus_stream_round_trips_exactly(name):
         seq = fapkit.read(CORPUS / name)
     back = decode_fap_csv(encode_fap_csv(seq))
     assert back == seq and back.fps == seq.fps
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_property_decode_of_encode_is_the_stream(data):
+    n = data.draw(st.integers(0, 6))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 32 - 1)))
+    mask = rng.random((n, 68)) < 0.3
+    values = rng.integers(-5000, 5000, (n, 68))
+    vis = np.stack([rng.integers(0, 15, n), rng.integers(0, 15, n), rng.integers(0, 64, n),
+                    rng.integers(0, 2, n)], axis=1) if n else np.zeros((0, 4), int)
+    frames = np.cumsum(rng.integers(1, 4, n)) + data.draw(st.integers(-1, 3))
+    fps = data.draw(st.sampled_from([25.0, 30.0, 24.0, 30000 / 1001, 50.0, 15.0]))
+    seq = FapSequence(fps, frames, mask, values, vis)
+    back = decode_fap_csv(encode_fap_csv(seq), fps=None if (frames > 0).any() else fps)
+    assert back == seq

@@ -1,5 +1,4 @@
 """Rhubarb TSV mouth cues (fapkit.io.rhubarb_tsv)."""
-import io
 
 import pytest
 
