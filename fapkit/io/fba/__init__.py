@@ -22,15 +22,15 @@ from __future__ import annotations
 
 from .. import _arith  # noqa: F401  (fapkit.io.fba._arith: the coder, for tests and tools)
 from ..registry import Format, register_format
-from ._decode import (_BitSource, _decode_file, _inspect, FbaDecoder, decode_fba,  # noqa: F401
-                      iter_fba_frames, read_fba, stream_info)
+from ._decode import (DEFAULT_MAX_FRAMES, _BitSource, _decode_file, _inspect,  # noqa: F401
+                      FbaDecoder, decode_fba, iter_fba_frames, read_fba, stream_info)
 from ._encode import FbaEncoder, encode_fba, reconstruct, write_fba
 from ._syntax import (DEFAULT_FPS, END_CODE, MAX_FAP_QUANT, MAX_SKIP_FRAMES,  # noqa: F401
                       OBJECT_START_CODE, OLD_START_CODES, PLANE_START_CODE, rate_fields,
                       rate_value)
 
 __all__ = ["encode_fba", "decode_fba", "read_fba", "write_fba", "FbaEncoder", "FbaDecoder",
-           "iter_fba_frames", "reconstruct", "stream_info", "OBJECT_START_CODE",
+           "iter_fba_frames", "reconstruct", "DEFAULT_MAX_FRAMES", "stream_info", "OBJECT_START_CODE",
            "PLANE_START_CODE", "END_CODE"]
 
 
@@ -39,8 +39,8 @@ def _sniff(head: bytes) -> bool:
     return head[:4] == OBJECT_START_CODE.to_bytes(4, "big")
 
 
-def _reader(f, source=None, **kw):
-    return _decode_file(f, source or "<stream>")[0]
+def _reader(f, source=None, max_frames=DEFAULT_MAX_FRAMES, **kw):
+    return _decode_file(f, source or "<stream>", max_frames)[0]
 
 
 def _writer(seq, f, **kw):

@@ -10,7 +10,7 @@ import warnings
 import numpy as np
 
 from ..._files import open_source, source_name
-from ...errors import DecodeError, FormatWarning, TruncatedStreamError
+from ...errors import ArgumentError, DecodeError, FormatWarning, TruncatedStreamError
 from ...stream import NUM_EXPRESSION_FIELDS, NUM_VISEME_FIELDS, FapFrame, FapSequence
 from .. import _arith
 from ._plan import (DEFAULT_I_MAX, DEFAULT_I_MIN, DEFAULT_P_MAX, DEFAULT_P_MIN, EXPRESSION_CODED,
@@ -120,6 +120,7 @@ class FbaDecoder:
         self.source = source or getattr(fileobj, "name", None) or "<stream>"
         self._src = _BitSource(fileobj)
         self.fps = None
+        self.plane = -1         # the last plane yielded
         self._fps_warned = False
         self.info = dict(format="fba", i_planes=0, p_planes=0, fap_quant=None, fap_quants=[],
                          suggested_gender=None, mask_types=set(), plane_start_codes=0,
@@ -130,6 +131,21 @@ class FbaDecoder:
         return cls(stop.msg, source=self.source, plane=plane, bit_offset=stop.pos)
 
     def __iter__(self):
+        for frame_number, period, values, vis, exp in self._planes():
+            out_v = np.zeros(NUM_FAPS, np.int32)
+            out_v[period.cols] = values
+            viseme = np.zeros(NUM_VISEME_FIELDS, np.int32)
+            expression = np.zeros(NUM_EXPRESSION_FIELDS, np.int32)
+            if vis is not None:
+                viseme[:] = vis
+            if exp is not None:
+                expression[:] = exp
+            yield FapFrame(frame_number, period.mask.copy(), out_v, viseme, expression)
+
+    def _planes(self):
+        """Yield ``(frame_number, period, values, viseme_row, expression_row)`` per plane:
+        values int64 (len(period.cols),) FAPU, the rows lists or None (not sent); nothing
+        is copied (``_collect`` stores them straight into its arrays)."""
         src = self._src
         plane = None
         try:
@@ -144,6 +160,7 @@ class FbaDecoder:
             period = None
             frame_number = -1
             vis_prev = exp_prev = None
+            info = self.info
             while True:
                 kind = self._boundary()
                 if kind == "end":
@@ -159,27 +176,21 @@ class FbaDecoder:
                 frame_number = skip if frame_number < 0 else frame_number + 1 + skip
                 if is_intra:
                     period = self._intra_data()
-                    self.info["i_planes"] += 1
+                    info["i_planes"] += 1
                 else:
-                    self.info["p_planes"] += 1
+                    info["p_planes"] += 1
                 values, vis, exp = self._segments(period, bool(is_intra), vis_prev, exp_prev)
                 vis_prev, exp_prev = vis, exp
-                self.info["frames"] += 1
-                out_v = np.zeros(NUM_FAPS, np.int32)
-                out_v[period.cols] = values
-                viseme = np.zeros(NUM_VISEME_FIELDS, np.int32)
-                expression = np.zeros(NUM_EXPRESSION_FIELDS, np.int32)
-                if vis is not None:
-                    viseme[:] = vis[1]
-                if exp is not None:
-                    expression[:] = exp[1]
-                yield FapFrame(frame_number, period.mask.copy(), out_v, viseme, expression)
+                info["frames"] += 1
+                self.plane = plane
+                yield (frame_number, period, values, None if vis is None else vis[1],
+                       None if exp is None else exp[1])
                 plane += 1
         except _Stop as stop:
             raise self._error(stop, plane) from None
         if self.fps is None:
             warnings.warn(f"{self.source}: no frame rate in the stream; assuming {DEFAULT_FPS:g} fps",
-                          FormatWarning, stacklevel=2)
+                          FormatWarning, stacklevel=3)
             self.fps = DEFAULT_FPS
 
     # ---------------------------------------------------------------- pieces
@@ -190,6 +201,8 @@ class FbaDecoder:
         pattern, k = stuffing(p)
         b = p + k
         stuff_ok = src.peek(p, k) == pattern
+        if not stuff_ok and src.end - b >= START_CODE_BITS:
+            return "plane"    # the common case, in one look-up: no start code here
         word = src.peek(b, START_CODE_BITS)
         if stuff_ok and word in (PLANE_START_CODE, END_CODE):
             src.pos = b + START_CODE_BITS
@@ -212,12 +225,27 @@ class FbaDecoder:
         return "plane"
 
     def _trailing(self, pos):
+        """Count the bytes after the end code for the warning without loading them: the file's
+        size where it can seek, else read and dropped chunk by chunk (constant memory, linear
+        time; loading them into the window re-copied it per chunk: quadratic)."""
         src = self._src
-        while True:
-            src.ensure(src.end + 1)
-            if src.eof:
-                break
-        extra = (src.end - pos) // 8
+        extra = max(src.end - pos, 0) // 8
+        if not src.eof:
+            f = src.f
+            try:
+                seekable = f.seekable()
+            except (AttributeError, OSError, ValueError):
+                seekable = False
+            if seekable:
+                here = f.tell()
+                extra += max(f.seek(0, io.SEEK_END) - here, 0)
+            else:
+                while True:
+                    data = f.read(src.chunk)
+                    if not data:
+                        break
+                    extra += len(data)
+            src.eof = True
         if extra > 0:
             self.info["trailing_bytes"] = extra
             warnings.warn(f"{self.source}: {extra} byte(s) after the end code ignored",
@@ -339,40 +367,139 @@ def iter_fba_frames(fileobj, source=None):
     return iter(FbaDecoder(fileobj, source))
 
 
-def _sequence(frames, fps) -> FapSequence:
-    # The bitstream has no name field: the name is empty, as for a header-less text file,
-    # rather than a made-up one that ``fapkit info`` would show as the stream's.
-    return FapSequence.from_frames(frames, fps or DEFAULT_FPS, name="")
+class _Collector:
+    """The rows of a decoded stream gathered straight into numpy blocks (no per-frame Python
+    objects: a plane costs its bytes in the output arrays, whatever its size in the input),
+    joined into exact-size arrays at the end one block at a time, so the peak is the output
+    arrays plus one block."""
+
+    BLOCK = 1 << 15
+
+    def __init__(self):
+        self.blocks = []
+        self.n = 0           # rows in the full blocks
+        self._new_block()
+
+    def _new_block(self):
+        k = self.BLOCK
+        self.fn = np.empty(k, np.int64)
+        self.mask = np.empty((k, NUM_FAPS), bool)
+        self.values = np.zeros((k, NUM_FAPS), np.int32)
+        self.vis = np.zeros((k, NUM_VISEME_FIELDS), np.int32)
+        self.exp = np.zeros((k, NUM_EXPRESSION_FIELDS), np.int32)
+        self.i = 0           # rows used in the current block
+        self.period = None   # the period whose mask rows start at self.period_row
+        self.period_row = 0
+
+    def _close_period(self):
+        if self.period is not None:
+            self.mask[self.period_row:self.i] = self.period.mask
+
+    def add(self, frame_number, period, values, vis, exp):
+        i = self.i
+        if i == self.BLOCK:
+            self._close_period()
+            self.blocks.append((self.fn, self.mask, self.values, self.vis, self.exp))
+            self.n += i
+            self._new_block()
+            i = 0
+        if period is not self.period:
+            # Mask rows are the period's: written once per run, not per plane.
+            self._close_period()
+            self.period, self.period_row = period, i
+        self.fn[i] = frame_number
+        if len(values):
+            self.values[i, period.cols] = values
+        if vis is not None:
+            self.vis[i] = vis
+        if exp is not None:
+            self.exp[i] = exp
+        self.i = i + 1
+
+    def __len__(self):
+        return self.n + self.i
+
+    def sequence(self, fps) -> FapSequence:
+        self._close_period()
+        n = len(self)
+        parts = self.blocks + [(self.fn, self.mask, self.values, self.vis, self.exp)]
+        self.blocks = []
+        self.fn = self.mask = self.values = self.vis = self.exp = None
+        out = [np.empty((n,) + p.shape[1:], p.dtype) for p in parts[0]]
+        at = 0
+        parts.reverse()
+        while parts:
+            part = parts.pop()       # dropped after the copy: at most one block extra
+            k = min(len(part[0]), n - at)
+            for dst, src in zip(out, part):
+                dst[at:at + k] = src[:k]
+            at += k
+            del part
+        return _trusted_sequence(fps or DEFAULT_FPS, *out)
 
 
-def _decode_file(f, source) -> tuple:
+def _trusted_sequence(fps, frame_numbers, mask, values, viseme, expression) -> FapSequence:
+    """A FapSequence of arrays the decoder made, without the constructor's normalising copies
+    (values int32 already 0 where the mask is False and in columns 0-1, sub-fields 0 where
+    their FAP is not sent): those copies tripled the peak memory of a long stream.
+    The bitstream has no name field: the name is empty, as for a header-less text file,
+    rather than a made-up one that ``fapkit info`` would show as the stream's."""
+    seq = FapSequence.__new__(FapSequence)
+    seq.fps = float(fps)
+    seq.frame_numbers, seq.mask, seq.values = frame_numbers, mask, values
+    seq.viseme, seq.expression, seq.name = viseme, expression, ""
+    return seq
+
+
+#: The most frames ``decode_fba`` / ``read_fba`` / ``fapkit.read`` decode by default
+#: (4.9 hours at 30 fps; about 200 MB of arrays). A plane can take as little as 4 bits, so
+#: without a bound a 1 MB file makes 2 million frames (0.8 GB of arrays); a longer stream
+#: is read with a larger ``max_frames`` (or None: no bound).
+DEFAULT_MAX_FRAMES = 1 << 19
+
+
+def _decode_file(f, source, max_frames=DEFAULT_MAX_FRAMES) -> tuple:
+    if max_frames is not None and (isinstance(max_frames, bool) or int(max_frames) != max_frames
+                                   or max_frames < 0):
+        raise ArgumentError(f"max_frames must be a whole number >= 0 or None, got {max_frames!r}")
     dec = FbaDecoder(f, source)
-    frames = []
+    rows = _Collector()
+    limit = -1 if max_frames is None else int(max_frames)
     try:
-        for fr in dec:
-            frames.append(fr)
+        for row in dec._planes():
+            if len(rows) == limit:
+                raise DecodeError(f"the stream has more than {limit} frames (max_frames); "
+                                  "read it with a larger max_frames, or None for no limit",
+                                  source=dec.source, plane=dec.plane,
+                                  bit_offset=dec._src.pos)
+            rows.add(*row)
     except DecodeError as exc:
-        exc.partial = _sequence(frames, dec.fps)
+        exc.partial = rows.sequence(dec.fps)
         raise
-    return _sequence(frames, dec.fps), dec
+    return rows.sequence(dec.fps), dec
 
 
-def decode_fba(data, source="<bytes>") -> FapSequence:
+def decode_fba(data, source="<bytes>", max_frames=DEFAULT_MAX_FRAMES) -> FapSequence:
     """Decode FBA bytes into a FapSequence (values int32 (n, 68) FAPU).
+
+    ``max_frames`` (int or None): decode at most this many frames (``DEFAULT_MAX_FRAMES``);
+    a stream with more raises DecodeError. Memory is the output arrays (about 390 bytes a
+    frame) plus a constant.
 
     Raises DecodeError / TruncatedStreamError naming plane and bit offset; ``exc.partial``
     holds the planes decoded before the error as a FapSequence.
     """
-    return _decode_file(io.BytesIO(bytes(data)), source)[0]
+    return _decode_file(io.BytesIO(bytes(data)), source, max_frames)[0]
 
 
-def read_fba(path_or_file, source=None) -> FapSequence:
-    """Read an FBA file (path or binary file object) into a FapSequence."""
+def read_fba(path_or_file, source=None, max_frames=DEFAULT_MAX_FRAMES) -> FapSequence:
+    """Read an FBA file (path or binary file object) into a FapSequence (``max_frames`` as
+    for ``decode_fba``)."""
     with open_source(path_or_file) as f:
-        return _decode_file(f, source or source_name(path_or_file))[0]
+        return _decode_file(f, source or source_name(path_or_file), max_frames)[0]
 
 
-def stream_info(path_or_file) -> dict:
+def stream_info(path_or_file, max_frames=DEFAULT_MAX_FRAMES) -> dict:
     """Facts about an FBA stream for ``fapkit info``.
 
     Returns
@@ -385,12 +512,12 @@ def stream_info(path_or_file) -> dict:
         I-plane's as "hh:mm:ss", or None), trailing_bytes.
     """
     with open_source(path_or_file) as f:
-        return _inspect(f, source_name(path_or_file))[1]
+        return _inspect(f, source_name(path_or_file), max_frames)[1]
 
 
-def _inspect(f, source=None) -> tuple:
+def _inspect(f, source=None, max_frames=DEFAULT_MAX_FRAMES) -> tuple:
     """``(seq, stream_info dict)`` from one decode of the open binary file ``f``."""
-    seq, dec = _decode_file(f, source or "<stream>")
+    seq, dec = _decode_file(f, source or "<stream>", max_frames)
     info = dict(dec.info)
     info["fps"] = seq.fps
     info["frames"] = len(seq)

@@ -168,6 +168,9 @@ class Skip:
     piece = Field("number_of_frames_to_skip", 4)
     #: A piece of this value is followed by another piece.
     more = (1 << 4) - 1
+    #: Eight pieces of 15 at once (a whole number of pieces, within ``peek``'s reach).
+    RUN_BITS = 32
+    RUN = (1 << RUN_BITS) - 1
 
     @classmethod
     def write(cls, out, skip: int) -> None:
@@ -185,6 +188,11 @@ class Skip:
         if not src.u(1, cls.flag.name):
             return 0
         total = 0
+        # A long run of 15s 32 bits (8 pieces) per look-up: piece by piece, a 1 MB run took
+        # 4 s. The run is only counted; the frames it skips are never made.
+        while src.peek(src.pos, cls.RUN_BITS) == cls.RUN:
+            src.pos += cls.RUN_BITS
+            total += cls.RUN_BITS // cls.piece.bits * cls.more
         while True:
             piece = src.u(cls.piece.bits, cls.piece.name)
             total += piece
