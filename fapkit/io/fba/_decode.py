@@ -21,6 +21,11 @@ from ._syntax import (CODING, DEFAULT_FPS, END_CODE, FAP_QUANT, FRAME_RATE, MAX_
                       read_new_bounds, stuffing)
 
 
+_INT32_MAX = int(np.iinfo(np.int32).max)
+#: The plane-type bits of a P-plane carrying FAPs (is_intra 0, fba_object_mask 01).
+_P_PLANE = PLANE_TYPE.pack([0])
+
+
 class _Stop(Exception):
     """Internal: a decode problem at a bit position (turned into DecodeError)."""
 
@@ -121,6 +126,7 @@ class FbaDecoder:
         self._src = _BitSource(fileobj)
         self.fps = None
         self.plane = -1         # the last plane yielded
+        self._reach_of = None
         self._fps_warned = False
         self.info = dict(format="fba", i_planes=0, p_planes=0, fap_quant=None, fap_quants=[],
                          suggested_gender=None, mask_types=set(), plane_start_codes=0,
@@ -166,7 +172,13 @@ class FbaDecoder:
                 if kind == "end":
                     break
                 plane_start = src.pos
-                is_intra = PLANE_TYPE.read(src)[0]
+                # the plane type in one look-up (PLANE_TYPE.read for the messages otherwise)
+                word = src.peek(plane_start, PLANE_TYPE.bits)
+                if word == _P_PLANE:
+                    is_intra = 0
+                    src.pos = plane_start + PLANE_TYPE.bits
+                else:
+                    is_intra = PLANE_TYPE.read(src)[0]
                 if not is_intra and period is None:
                     raise _Stop("the first plane is a P-plane; a stream must start with an I-plane",
                                 plane_start)
@@ -300,8 +312,9 @@ class FbaDecoder:
         # Look-ahead bound: a segment can take at most this many bits (see _arith).
         src.ensure(src.pos + _arith.MAX_BITS_PER_SYMBOL * len(ids) + 2 * _arith.SEGMENT_OVERHEAD_BITS)
         out = np.empty(len(ids), np.int64)
-        status, p = _arith.read_segment(src.arr, src.end - src.start, src.pos - src.start,
-                                        period.models, ids, out)
+        m = period.models
+        status, p = _arith.decode_segment(src.arr, src.end - src.start, src.pos - src.start,
+                                          m.freq, m.tree, m.total, m.base, ids, out)
         p += src.start
         if status == _arith.TRUNCATED:
             raise _Stop(f"stream ends inside the {what} segment", src.pos, truncated=True)
@@ -348,11 +361,25 @@ class FbaDecoder:
             if intra:
                 syms = self._arith(period, period.ids_i, "low-level FAP")
                 values = (syms + period.lo_i) * period.qstep
+                if period is not self._reach_of:
+                    # Upper bounds of |an I value| and of |a P step| in this period: the
+                    # int32 check below needs the values themselves only near the limit.
+                    self._reach_of = period
+                    self._reach_i = int((np.maximum(np.abs(period.lo_i), np.abs(period.hi_i))
+                                         * period.qstep).max())
+                    self._step_p = int((np.maximum(np.abs(period.lo_p), np.abs(period.hi_p))
+                                        * period.qstep).max())
+                self._reach = self._reach_i
             else:
                 syms = self._arith(period, period.ids_p, "low-level FAP")
                 values = self._prev + (syms + period.lo_p) * period.qstep
-                if np.abs(values).max() > np.iinfo(np.int32).max:
-                    raise _Stop("corrupt stream: a reconstructed FAP value leaves the int32 range", at)
+                self._reach += self._step_p
+                if self._reach > _INT32_MAX:
+                    reach = int(max(values.max(), -values.min()))
+                    if reach > _INT32_MAX:
+                        raise _Stop("corrupt stream: a reconstructed FAP value leaves the int32 "
+                                    "range", at)
+                    self._reach = reach
             self._prev = values
         else:
             values = np.zeros(0, np.int64)
@@ -407,9 +434,13 @@ class _Collector:
             # Mask rows are the period's: written once per run, not per plane.
             self._close_period()
             self.period, self.period_row = period, i
+            cols = period.cols
+            # a run of columns as a slice (a fancy index costs several times more per row)
+            contiguous = len(cols) and cols[-1] - cols[0] + 1 == len(cols)
+            self.cols = slice(int(cols[0]), int(cols[-1]) + 1) if contiguous else cols
         self.fn[i] = frame_number
         if len(values):
-            self.values[i, period.cols] = values
+            self.values[i, self.cols] = values
         if vis is not None:
             self.vis[i] = vis
         if exp is not None:
@@ -452,10 +483,10 @@ def _trusted_sequence(fps, frame_numbers, mask, values, viseme, expression) -> F
 
 
 #: The most frames ``decode_fba`` / ``read_fba`` / ``fapkit.read`` decode by default
-#: (4.9 hours at 30 fps; about 200 MB of arrays). A plane can take as little as 4 bits, so
+#: (2.4 hours at 30 fps; about 100 MB of arrays). A plane can take as little as 4 bits, so
 #: without a bound a 1 MB file makes 2 million frames (0.8 GB of arrays); a longer stream
 #: is read with a larger ``max_frames`` (or None: no bound).
-DEFAULT_MAX_FRAMES = 1 << 19
+DEFAULT_MAX_FRAMES = 1 << 18
 
 
 def _decode_file(f, source, max_frames=DEFAULT_MAX_FRAMES) -> tuple:
@@ -468,8 +499,9 @@ def _decode_file(f, source, max_frames=DEFAULT_MAX_FRAMES) -> tuple:
     try:
         for row in dec._planes():
             if len(rows) == limit:
-                raise DecodeError(f"the stream has more than {limit} frames (max_frames); "
-                                  "read it with a larger max_frames, or None for no limit",
+                raise DecodeError(f"the stream has more than {limit} frames (the max_frames "
+                                  "limit; a longer stream is read with a larger max_frames, or "
+                                  "None for no limit)",
                                   source=dec.source, plane=dec.plane,
                                   bit_offset=dec._src.pos)
             rows.add(*row)
