@@ -199,9 +199,13 @@ class _Timeout(BaseException):
 
 def worker(batch_file: str, time_limit: float, mem_limit_mb: float) -> int:
     """Run the inputs of ``batch_file`` (JSON list of paths); one JSON line per input."""
-    check(b"")                        # import and compile before the first measurement
-    with open(json.load(open(batch_file))[0], "rb") as f:
-        check(f.read()[:4096])
+    # import every reader (and load the compiled coder) before the first measurement
+    from fapkit import FapSequence
+    from fapkit.io import fap_text, fba
+    tiny = FapSequence.from_tracks({"open_jaw": [1, 2]}, 25)
+    for data in (b"", fba.encode_fba(tiny), fap_text.encode_fap_text(tiny),
+                 b'<?xml version="1.0"?><FDP></FDP>'):
+        check(data)
     headroom = int(max(2 * mem_limit_mb, 1024) * 2 ** 20)
     vm = _status_kb("VmSize") * 1024
     resource.setrlimit(resource.RLIMIT_AS, (vm + headroom, vm + headroom))
@@ -222,7 +226,7 @@ def worker(batch_file: str, time_limit: float, mem_limit_mb: float) -> int:
         except OSError:
             pass
         rss0 = _status_kb("VmRSS")
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         outcome, detail = None, None
         signal.setitimer(signal.ITIMER_REAL, time_limit)
         try:
@@ -235,9 +239,9 @@ def worker(batch_file: str, time_limit: float, mem_limit_mb: float) -> int:
             outcome, detail = "NOT A FAPKIT ERROR", traceback.format_exc()
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
-        dt = time.perf_counter() - t
+        dt, cpu = time.perf_counter() - t, time.process_time() - cpu
         grow = max(_status_kb("VmHWM") - rss0, 0) * 1024
-        print(json.dumps({"path": path, "outcome": outcome, "seconds": dt, "grow": grow,
+        print(json.dumps({"path": path, "outcome": outcome, "seconds": dt, "cpu": cpu, "grow": grow,
                           "detail": detail}), flush=True)
     return 0
 
@@ -286,12 +290,13 @@ def run(inputs, time_limit, mem_limit_mb, out_dir, batch=200, log=print) -> dict
                     o = o if o in ("TIMEOUT", "MEMORY", "NOT A FAPKIT ERROR") else "OVER LIMIT"
                     failures.append(_save(out_dir, msg["path"], name, o, dt, grow, msg["detail"], log))
                 outcomes[o] += 1
-                if dt / max(size, 1) > slow[0]:
-                    slow = (dt / max(size, 1), size, name)
+                # the slowest by CPU time (on shared cores wall time measures the neighbours)
+                if msg["cpu"] / max(size, 1) > slow[0]:
+                    slow = (msg["cpu"] / max(size, 1), size, name)
                 if grow / max(size, 1) > hungry[0]:
                     hungry = (grow / max(size, 1), size, name)
-                if dt > worst_t[0]:
-                    worst_t = (dt, name)
+                if msg["cpu"] > worst_t[0]:
+                    worst_t = (msg["cpu"], name)
                 if grow > worst_m[0]:
                     worst_m = (grow, name)
                 if time.monotonic() > deadline:
@@ -341,8 +346,8 @@ def report(s, log=print) -> None:
     log(f"{s['inputs']} inputs in {s['seconds']:.1f} s; outcomes: {s['outcomes']}; "
         f"failures: {len(s['failures'])}")
     v, n, name = s["slowest_per_byte"]
-    log(f"slowest per byte: {v * 1e6:.2f} us/byte ({name}, {n} bytes); "
-        f"slowest: {s['slowest'][0]:.2f} s ({s['slowest'][1]})")
+    log(f"slowest per byte: {v * 1e6:.2f} us/byte of CPU time ({name}, {n} bytes); "
+        f"slowest: {s['slowest'][0]:.2f} s CPU ({s['slowest'][1]})")
     v, n, name = s["most_memory_per_byte"]
     log(f"most memory per byte: {v:.1f} bytes of peak RSS growth per input byte ({name}, {n} bytes); "
         f"most memory: +{s['most_memory'][0] / 2 ** 20:.1f} MB ({s['most_memory'][1]})")

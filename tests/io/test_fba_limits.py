@@ -154,3 +154,28 @@ def test_a_long_skip_run_counts_every_piece():
     seq = FapSequence.from_tracks({"open_jaw": [1, 2, 3]}, 25, frame_numbers=[0, 1, 5_000_000])
     data = fba.encode_fba(seq, fap_quant=1)
     assert np.array_equal(fba.decode_fba(data).frame_numbers, [0, 1, 5_000_000])
+
+
+@pytest.mark.parametrize("first, block", [(1, 3), (4, 16), (256, 1 << 15)])
+def test_collected_blocks_give_the_streaming_decoders_frames(monkeypatch, first, block):
+    monkeypatch.setattr(_Collector, "FIRST_BLOCK", first)
+    monkeypatch.setattr(_Collector, "BLOCK", block)
+    rng = np.random.default_rng(5)
+    n = 700
+    mask = np.zeros((n, 68), bool)
+    mask[:, 2:30] = rng.random(28) < 0.6
+    mask[:, :2] = True
+    mask[300:, 2:30] = rng.random(28) < 0.6    # a second mask: a period boundary inside a block
+    vis = np.stack([rng.integers(0, 15, n), rng.integers(0, 15, n), rng.integers(0, 64, n),
+                    rng.integers(0, 2, n)], 1)
+    exp = np.stack([rng.integers(0, 7, n), rng.integers(0, 64, n), rng.integers(0, 7, n),
+                    rng.integers(0, 64, n), rng.integers(0, 2, n), rng.integers(0, 2, n)], 1)
+    seq = FapSequence(30, np.cumsum(rng.integers(1, 4, n)), mask,
+                      np.cumsum(rng.integers(-20, 21, (n, 68)), 0), vis, exp)
+    data = fba.encode_fba(seq, fap_quant=2, i_interval=40)
+    dec = fba.FbaDecoder(io.BytesIO(data))
+    streamed = FapSequence.from_frames(list(dec), dec.fps, name="")
+    assert fba.decode_fba(data) == streamed
+    with pytest.raises(DecodeError) as e:
+        fba.decode_fba(data, max_frames=333)
+    assert e.value.partial == streamed[:333]

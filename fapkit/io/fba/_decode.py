@@ -400,15 +400,19 @@ class _Collector:
     joined into exact-size arrays at the end one block at a time, so the peak is the output
     arrays plus one block."""
 
+    #: The largest block; blocks start at FIRST_BLOCK rows and double up to it (a short
+    #: stream does not pay for a full block).
     BLOCK = 1 << 15
+    FIRST_BLOCK = 1 << 8
 
     def __init__(self):
         self.blocks = []
         self.n = 0           # rows in the full blocks
+        self.size = 0
         self._new_block()
 
     def _new_block(self):
-        k = self.BLOCK
+        k = self.size = min(self.BLOCK, max(self.FIRST_BLOCK, 2 * self.size))
         self.fn = np.empty(k, np.int64)
         self.mask = np.empty((k, NUM_FAPS), bool)
         self.values = np.zeros((k, NUM_FAPS), np.int32)
@@ -424,7 +428,7 @@ class _Collector:
 
     def add(self, frame_number, period, values, vis, exp):
         i = self.i
-        if i == self.BLOCK:
+        if i == self.size:
             self._close_period()
             self.blocks.append((self.fn, self.mask, self.values, self.vis, self.exp))
             self.n += i
