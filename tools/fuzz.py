@@ -48,6 +48,8 @@ if not os.path.isdir(CORPUS):
 
 #: Largest input the mutations make (the targets: inputs up to 1 MB).
 MAX_INPUT = 1 << 20
+#: The smallest input the per-byte statistics count.
+PER_BYTE_FROM = 1024
 #: Seeds above this size are mutated only now and then (each takes seconds to decode).
 BIG_SEED = 1 << 16
 
@@ -290,11 +292,13 @@ def run(inputs, time_limit, mem_limit_mb, out_dir, batch=200, log=print) -> dict
                     o = o if o in ("TIMEOUT", "MEMORY", "NOT A FAPKIT ERROR") else "OVER LIMIT"
                     failures.append(_save(out_dir, msg["path"], name, o, dt, grow, msg["detail"], log))
                 outcomes[o] += 1
-                # the slowest by CPU time (on shared cores wall time measures the neighbours)
-                if msg["cpu"] / max(size, 1) > slow[0]:
-                    slow = (msg["cpu"] / max(size, 1), size, name)
-                if grow / max(size, 1) > hungry[0]:
-                    hungry = (grow / max(size, 1), size, name)
+                # the slowest by CPU time (on shared cores wall time measures the neighbours);
+                # per byte over inputs of PER_BYTE_FROM bytes or more (below, the constant
+                # cost of a read is all one sees)
+                if size >= PER_BYTE_FROM and msg["cpu"] / size > slow[0]:
+                    slow = (msg["cpu"] / size, size, name)
+                if size >= PER_BYTE_FROM and grow / size > hungry[0]:
+                    hungry = (grow / size, size, name)
                 if msg["cpu"] > worst_t[0]:
                     worst_t = (msg["cpu"], name)
                 if grow > worst_m[0]:
@@ -346,10 +350,12 @@ def report(s, log=print) -> None:
     log(f"{s['inputs']} inputs in {s['seconds']:.1f} s; outcomes: {s['outcomes']}; "
         f"failures: {len(s['failures'])}")
     v, n, name = s["slowest_per_byte"]
-    log(f"slowest per byte: {v * 1e6:.2f} us/byte of CPU time ({name}, {n} bytes); "
+    log(f"slowest per byte (inputs >= {PER_BYTE_FROM} bytes): {v * 1e6:.2f} us/byte of CPU time "
+        f"({name}, {n} bytes); "
         f"slowest: {s['slowest'][0]:.2f} s CPU ({s['slowest'][1]})")
     v, n, name = s["most_memory_per_byte"]
-    log(f"most memory per byte: {v:.1f} bytes of peak RSS growth per input byte ({name}, {n} bytes); "
+    log(f"most memory per byte (inputs >= {PER_BYTE_FROM} bytes): {v:.1f} bytes of peak RSS growth "
+        f"per input byte ({name}, {n} bytes); "
         f"most memory: +{s['most_memory'][0] / 2 ** 20:.1f} MB ({s['most_memory'][1]})")
 
 
