@@ -308,10 +308,19 @@ def test_frame_rate_fields(rate, fields):
     assert dec == fba.reconstruct(seq)
 
 
-@pytest.mark.parametrize("rate", [33.3333, 0, -5, 300])
+@pytest.mark.parametrize("rate", [33.3333, 0, -5, 300, 1e308, 1e-308, 5e-324, 2147483648])
 def test_bad_frame_rate_is_encode_error(rate):
     with pytest.raises(EncodeError, match="frame rate"):
         fba.rate_fields(rate)
+
+
+def test_bitstream_rate_range_is_declared():
+    # issue 12 item 5: what the rate fields carry is one entry of the frame-rate table.
+    from fapkit.rates import FRAME_RATES
+    carried = FRAME_RATES["bitstream"]
+    assert carried.low == pytest.approx(fba.rate_value(0, 1, 1))
+    assert carried.high == pytest.approx(fba.rate_value(255, 15, 0))
+    assert 1e308 not in carried and 25 in carried
 
 
 def test_time_code_round_trip():

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 from ... import spec
 from ...errors import EncodeError
+from ...rates import register_rate_range
 
 # --------------------------------------------------------------------------- start codes
 # spec/fba-bitstream.md section 1.
@@ -284,11 +285,20 @@ def read_new_bounds(src, mask_row, into, sign: int) -> None:
 
 
 # --------------------------------------------------------------------------- frame rate
+#: The rates the frame_rate (8 bits, whole fps), seconds (4 bits, sixteenths) and
+#: frequency_offset (x 1000/1001) fields can carry: 1/16 x 1000/1001 to 255 15/16 fps.
+BITSTREAM_RATES = register_rate_range("bitstream", 1 / 16 * 1000 / 1001, 255 + 15 / 16,
+                                      "the FBA frame-rate fields")
+
+
 def rate_fields(rate: float) -> tuple:
     """Encode a frame rate as (frame_rate, seconds, frequency_offset) (profile "Plane header")."""
     rate = float(rate)
     if not math.isfinite(rate) or rate <= 0:
         raise EncodeError(f"frame rate must be positive, got {rate!r}")
+    if rate not in BITSTREAM_RATES:
+        # Checked before any arithmetic: 1e308 * 16 overflows to infinity (issue 12 item 5).
+        raise EncodeError(f"frame rate {rate:g} is outside what the 8-bit frame_rate field carries")
     sixteenths = rate * 16
     if abs(sixteenths - round(sixteenths)) <= 1e-9:
         v, off = int(round(sixteenths)), 0
