@@ -165,27 +165,47 @@ class SpeechDetector:
         return self._cache[L]
 
     def _measure(self, x: np.ndarray, b: np.ndarray) -> tuple:
-        """Energy (dB, above HIGHPASS_HZ) and voicing of the blocks with boundaries ``b``
-        (relative to x), from one FFT per block."""
+        """Energy (dB, above HIGHPASS_HZ) of the blocks with boundaries ``b`` (relative to x),
+        from one FFT per block, and a function ``voicing(mask)`` giving the voicing of the
+        blocks where ``mask`` is True (nan elsewhere) from the same spectra."""
         lengths = np.diff(b)
         n = len(lengths)
         e = np.empty(n)
-        v = np.empty(n)
+        groups = []
         for L in np.unique(lengths):
             sel = np.flatnonzero(lengths == L)
             p = self._plan(int(L))
-            frames = np.lib.stride_tricks.sliding_window_view(x, int(L))[b[sel]]
+            L = int(L)
+            # the windowed blocks written into a zero-padded buffer: scipy.fft pads an
+            # rfft(a, n) input by a slow copy of its own (the same numbers, about 2x the time)
+            frames = np.zeros((len(sel), p["nfft"]), np.float32)
+            np.multiply(np.lib.stride_tricks.sliding_window_view(x, L)[b[sel]], p["w"],
+                        out=frames[:, :L])
             # single precision (scipy.fft keeps it; about 3x faster than numpy's double FFT
             # here) is far finer than the thresholds
-            spec = sfft.rfft(frames * p["w"], p["nfft"], axis=1)
+            spec = sfft.rfft(frames, axis=1, overwrite_x=True)
+            del frames
             power = spec.real ** 2 + spec.imag ** 2
+            del spec
             e[sel] = 10.0 * np.log10(power.astype(np.float64) @ p["escale"] + 1e-12)
-            r = sfft.irfft(power[:, :p["ktop"] + 1] * p["tilt"].astype(np.float32),
-                           2 * p["ktop"], axis=1).astype(np.float64)
-            lo, hi = p["lags"]
-            r0 = np.maximum(r[:, :1], 1e-20)
-            v[sel] = np.max(r[:, lo:hi + 1] / r0 / p["rw"], axis=1)
-        return e, v
+            groups.append((sel, p, power))
+
+        def voicing(mask: np.ndarray) -> np.ndarray:
+            v = np.full(n, np.nan)
+            for sel, p, power in groups:
+                keep = mask[sel]
+                if not keep.any():
+                    continue
+                rows = sel[keep]
+                pw = power[keep, :p["ktop"] + 1] if not keep.all() else power[:, :p["ktop"] + 1]
+                r = sfft.irfft(pw * p["tilt"].astype(np.float32),
+                               2 * p["ktop"], axis=1).astype(np.float64)
+                lo, hi = p["lags"]
+                r0 = np.maximum(r[:, :1], 1e-20)
+                v[rows] = np.max(r[:, lo:hi + 1] / r0 / p["rw"], axis=1)
+            return v
+
+        return e, voicing
 
     def _floor(self, e: np.ndarray) -> np.ndarray:
         """Minimum statistics over the window, under the running level (module doc)."""
@@ -263,11 +283,14 @@ class SpeechDetector:
         if k <= 0:
             return self._decide(np.zeros(0, bool), np.zeros(0, bool), final)
         b = b[:k + 1] - self._start
-        e, v = self._measure(self._buf, b)
+        e, voicing = self._measure(self._buf, b)
         floor, level = self._floor(e)
         audible = e > ABS_FLOOR_DB
         loud = (e > floor + LOUD_DB) & audible
-        voiced = (e > floor + VOICED_DB) & audible & (v > VOICING)
+        # the voicing is used only here: measured only where it can decide (all for detail)
+        maybe = (e > floor + VOICED_DB) & audible
+        v = voicing(np.ones(len(e), bool) if self.keep_detail else maybe)
+        voiced = maybe & (v > VOICING)
         vl = self._voiced_level(np.where(voiced, e, -np.inf))
         known = np.isfinite(vl)              # no voiced block yet: no speech level to compare
         loud &= ~known | (e > vl - QUIET_DB)
