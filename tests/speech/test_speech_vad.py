@@ -160,3 +160,20 @@ def test_pause_rule_per_network():
     assert SpeechToFap(weights="paper", pauses="vad").pauses == "vad"
     with pytest.raises(Exception, match="pauses must be"):
         SpeechToFap(pauses="webrtc")
+
+
+def test_voicing_skipped_only_where_it_cannot_decide():
+    # the detector measures the voicing only on blocks above floor + VOICED_DB (speed); with
+    # keep_detail it measures every block: the flags must be the same
+    rng = np.random.default_rng(8)
+    x, _ = _layout(rng)
+    buzz = signal.sawtooth(2 * np.pi * 100 * np.arange(len(x)) / RATE)   # periodic, at the floor
+    x = x + _pink(len(x), rng) * 1e-3 + 3e-3 * buzz
+    x = x.astype(np.float32)
+    det = SpeechDetector(keep_detail=True)
+    full = np.concatenate([det.feed(x), det.flush()])
+    e, f = np.array(det.detail["energy_db"]), np.array(det.detail["floor_db"])
+    periodic = np.array(det.detail["voicing"]) > 0.55
+    skipped = e <= f + 4.0
+    assert (skipped & periodic).any() and (~skipped).any()  # the skip has something to change
+    assert np.array_equal(speech_mask(x), full)
