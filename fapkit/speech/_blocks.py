@@ -56,3 +56,34 @@ def block_lpc(signal, emphasised, bounds, windows, order, floor_rel, floor_abs,
             err = err * (1.0 - k * k)
         for j in range(order):
             lpc[i, j] = a[j]
+
+
+# The pause detector's (vad.py) per-sample steps around its FFTs, compiled so that no
+# (blocks x samples) temporaries are made. Plain IEEE arithmetic in the order of the numpy
+# formulation (no fastmath), so the results are bit for bit those of numpy.
+
+@njit(cache=True, nogil=True)
+def windowed_blocks(x, starts, window, out):
+    """out[i, :L] = x[starts[i]:starts[i] + L] * window (L = len(window)), float32; the rest
+    of each row of ``out`` is left as it is (zeros: the FFT padding)."""
+    L = len(window)
+    for i in range(len(starts)):
+        s = starts[i]
+        for j in range(L):
+            out[i, j] = x[s + j] * window[j]
+
+
+@njit(cache=True, nogil=True)
+def peak_normalised(r, lo, hi, rw, out):
+    """out[i] = max over lags k in [lo, hi] of (r[i, k] / max(r[i, 0], 1e-20)) / rw[k - lo],
+    in float64 (r float32, widened first)."""
+    for i in range(r.shape[0]):
+        r0 = max(np.float64(r[i, 0]), 1e-20)
+        best = -np.inf
+        for k in range(lo, hi + 1):
+            q = np.float64(r[i, k]) / r0 / rw[k - lo]
+            if q > best or q != q:            # a nan wins, as in np.max
+                best = q
+                if q != q:
+                    break
+        out[i] = best

@@ -62,6 +62,7 @@ import numpy as np
 from scipy import fft as sfft
 
 from ..errors import FapkitError
+from ._blocks import peak_normalised, windowed_blocks
 from .features import block_boundaries, fps_fraction
 
 RATE = 16000
@@ -179,8 +180,7 @@ class SpeechDetector:
             # the windowed blocks written into a zero-padded buffer: scipy.fft pads an
             # rfft(a, n) input by a slow copy of its own (the same numbers, about 2x the time)
             frames = np.zeros((len(sel), p["nfft"]), np.float32)
-            np.multiply(np.lib.stride_tricks.sliding_window_view(x, L)[b[sel]], p["w"],
-                        out=frames[:, :L])
+            windowed_blocks(x, b[sel].astype(np.int64), p["w"], frames)
             # single precision (scipy.fft keeps it; about 3x faster than numpy's double FFT
             # here) is far finer than the thresholds
             spec = sfft.rfft(frames, axis=1, overwrite_x=True)
@@ -198,11 +198,11 @@ class SpeechDetector:
                     continue
                 rows = sel[keep]
                 pw = power[keep, :p["ktop"] + 1] if not keep.all() else power[:, :p["ktop"] + 1]
-                r = sfft.irfft(pw * p["tilt"].astype(np.float32),
-                               2 * p["ktop"], axis=1).astype(np.float64)
+                r = sfft.irfft(pw * p["tilt"].astype(np.float32), 2 * p["ktop"], axis=1)
                 lo, hi = p["lags"]
-                r0 = np.maximum(r[:, :1], 1e-20)
-                v[rows] = np.max(r[:, lo:hi + 1] / r0 / p["rw"], axis=1)
+                out = np.empty(len(rows))
+                peak_normalised(r, lo, hi, p["rw"], out)
+                v[rows] = out
             return v
 
         return e, voicing
