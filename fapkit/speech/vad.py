@@ -131,6 +131,7 @@ class SpeechDetector:
         self._pending = None                     # (loud, voiced) of the block not yet decided
         self._decided = 0
         self._cache = {}
+        self._next_end = None                    # end sample of block _block (when known)
         self.keep_detail = keep_detail
         self.detail = {"energy_db": [], "floor_db": [], "voicing": []}
 
@@ -316,6 +317,11 @@ class SpeechDetector:
                                    for i in range(0, len(x), self.PIECE)])
         if len(x):
             self._buf = np.concatenate([self._buf, x])
+        if self._next_end is None:
+            self._next_end = int(block_boundaries(self._block, self._block + 1, self.fps, RATE)[1])
+        if self._start + len(self._buf) < self._next_end:
+            return np.zeros(0, bool)           # no block completed (small streaming chunks)
+        self._next_end = None
         return self._analyse(final=False)
 
     def flush(self) -> np.ndarray:
