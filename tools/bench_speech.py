@@ -10,6 +10,12 @@ it is run on the first minute only and scaled, to keep the run short.
 
     python tools/bench_speech.py            # 10 minutes of speech (the bundled sample, tiled)
     python tools/bench_speech.py --minutes 2
+    python tools/bench_speech.py --phonetic-only --speech /usr/share/sounds/alsa --long-minutes 60
+
+The last table is the whole-file methods (issue 10): ``auto`` / ``phonetic`` / ``network`` on a
+1-minute file of real speech (``--speech DIR``: its clips joined with 0.6 s pauses), each in a
+fresh process so start-up (imports, the pocketsphinx model) is included, and the peak memory
+(RSS) of ``auto`` for 1 minute vs ``--long-minutes``.
 """
 from __future__ import annotations
 
@@ -44,6 +50,68 @@ def make_audio(path: Path, minutes: float, rate: int = 16000) -> float:
         y = resample_poly(y, fr.numerator, fr.denominator).astype(np.float32)
     sf.write(path, y, rate, subtype="PCM_16")
     return n / 16000
+
+
+def make_real_audio(path: Path, minutes: float, speech_dir: Path) -> float:
+    """Real clips (every ``*.wav`` of ``speech_dir``, 16 kHz after fapkit's resampling) joined
+    with 0.6 s pauses of low noise and repeated to ``minutes``; written as 16 kHz PCM16."""
+    import warnings
+    from fapkit.speech.corpus import load_wav16
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        clips = [load_wav16(p) for p in sorted(speech_dir.glob("*.wav"))]
+    rng = np.random.default_rng(0)
+    gap = lambda: (rng.standard_normal(int(0.6 * 16000)) * 3e-4).astype(np.float32)  # noqa: E731
+    one = np.concatenate([c for clip in clips for c in (clip, gap())])
+    n = int(minutes * 60 * 16000)
+    y = np.tile(one, n // len(one) + 1)[:n]
+    sf.write(path, y, 16000, subtype="PCM_16")
+    return n / 16000
+
+
+_CHILD = """
+import resource, sys, time, warnings
+t0 = time.perf_counter(); c0 = time.process_time()
+warnings.simplefilter("ignore")
+from fapkit.speech.files import speech_file_to_stream
+info = speech_file_to_stream(sys.argv[1], sys.argv[2], method=sys.argv[3])
+print(time.perf_counter() - t0, time.process_time() - c0,
+      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, info["frames"])
+"""
+
+
+def child_run(wav: Path, out: Path, method: str) -> tuple:
+    """``speech_file_to_stream`` in a fresh process (start-up included): (wall s, CPU s, peak
+    RSS MiB, frames)."""
+    import subprocess
+    r = subprocess.run([sys.executable, "-c", _CHILD, str(wav), str(out), method], check=True,
+                       capture_output=True, text=True, env={**os.environ})
+    wall, cpu, rss, frames = r.stdout.split()
+    return float(wall), float(cpu), float(rss), int(frames)
+
+
+def phonetic_rows(tmp: Path, speech_dir: Path, long_minutes: float) -> None:
+    """The whole-file methods on real speech: 1-minute file in a fresh process (start-up
+    included), and peak memory for 1 minute vs ``long_minutes``."""
+    one = tmp / "real_1min.wav"
+    make_real_audio(one, 1.0, speech_dir)
+    print(f"\nreal speech: {speech_dir} ({len(list(speech_dir.glob('*.wav')))} clips) joined "
+          "with 0.6 s pauses; each row a fresh process (start-up included), one thread\n")
+    print("| method | audio | wall s | CPU s | x real time (wall) | x real time (CPU) | peak RSS MiB |")
+    print("|---|---|---|---|---|---|---|")
+    for method in ("auto", "phonetic", "network"):
+        wall, cpu, rss, _ = child_run(one, tmp / "o.fap", method)
+        print(f"| {method} | 1 min | {wall:.2f} | {cpu:.2f} | {60 / wall:.1f} | {60 / cpu:.1f} | "
+              f"{rss:.0f} |", flush=True)
+    if long_minutes:
+        long = tmp / "real_long.wav"
+        make_real_audio(long, long_minutes, speech_dir)
+        for method in ("auto",):
+            wall, cpu, rss, _ = child_run(long, tmp / "o.fap", method)
+            print(f"| {method} | {long_minutes:g} min | {wall:.1f} | {cpu:.1f} | "
+                  f"{long_minutes * 60 / wall:.1f} | {long_minutes * 60 / cpu:.1f} | {rss:.0f} |",
+                  flush=True)
 
 
 def naive(x16: np.ndarray, fps: float = 30.0):
@@ -81,7 +149,17 @@ def main(argv=None) -> int:
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--rate", type=int, default=16000, help="sample rate of the test file")
     ap.add_argument("--weights", default=None, help="estimator weights (default: the shipped default)")
+    ap.add_argument("--speech", type=Path, default=Path("/usr/share/sounds/alsa"),
+                    help="folder of real speech clips for the auto/phonetic rows (default: Debian "
+                         "alsa-utils' channel names)")
+    ap.add_argument("--long-minutes", type=float, default=60.0,
+                    help="length of the long file of the memory row (0: skip)")
+    ap.add_argument("--phonetic-only", action="store_true", help="only the auto/phonetic rows")
     args = ap.parse_args(argv)
+    if args.phonetic_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            phonetic_rows(Path(tmp), args.speech, args.long_minutes)
+        return 0
 
     import fapkit
     from fapkit.speech.files import speech_file_to_sequence as estimate_file
@@ -165,6 +243,8 @@ def main(argv=None) -> int:
             dt = time.perf_counter() - t
             print(f"| {ms:g} ms ({k} samples) | {len(chunks)} | {1e6 * dt / len(chunks):.0f} | "
                   f"{ms * 1000:.0f} | {len(x) / 16000 / dt:,.0f} |")
+        if args.speech.is_dir():
+            phonetic_rows(Path(tmp), args.speech, args.long_minutes)
     return 0
 
 

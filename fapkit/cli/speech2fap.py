@@ -1,4 +1,5 @@
-"""``fapkit speech2fap``: estimate mouth FAPs from speech (paper sections 4-5)."""
+"""``fapkit speech2fap``: estimate mouth FAPs from speech (phonetic estimator or the paper's
+network, sections 4-5)."""
 from __future__ import annotations
 
 import sys
@@ -6,23 +7,42 @@ import sys
 #: Inputs above this size show a progress bar (on a terminal, unless --quiet).
 PROGRESS_BYTES = 5_000_000
 
+# What each method costs and gives: measured on real speech (README "Speech to FAP";
+# tools/compare_phonetic.py, tools/eval_speech.py, tools/bench_speech.py).
+_METHODS = (
+    "auto (default) = phonetic, unless --weights is given. "
+    "phonetic: pocketsphinx phone recognition (no transcript) or forced alignment of --text, "
+    "then the viseme table and coarticulation -> FAPs 3, 6, 7, 12, 13, the lip FAPs (4, 5, 8-11, "
+    "16, 17, 51, 52, 55-58: lips close on p b m, lower lip to the teeth on f v, rounding) and "
+    "FAP 1; the mouth is neutral in pauses. A whole-file method: frames come a stretch (up to "
+    "16 s) at a time; about 13x real time on one core including start-up for a 1-minute file. "
+    "On real recordings without a transcript: open_jaw r 0.66-0.92 per set, pause frames "
+    "neutral 94-100 %, p/b/m closed 60-72 %; with --text: r 0.96-0.98, p/b/m closed 89-100 %. "
+    "network: the paper's small network on energy + LPC, streaming with 2 frames of latency, "
+    "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only; on the same recordings r "
+    "0.64-0.84, pause frames neutral 30-95 %, p/b/m closed 7-39 %.")
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "speech2fap", help="estimate mouth FAPs (3, 6, 7, 12, 13 and visemes) from speech",
-        description="Estimate FAPs 3, 6, 7, 12, 13 (and FAP 1 visemes) from a speech recording "
-                    "with the method of Eisert, Chaudhuri and Girod: energy + 10 LPC "
-                    "coefficients per 1/fps s block, a small trained network, pause decay, the "
-                    "[1/4, 1/2, 1/4] filter. The default weights add two past and one future "
-                    "block of context (2 frames of latency); --weights paper is the paper's "
-                    "exact 11-20-15-5 network. The audio (WAV/FLAC/OGG, any rate, mono or "
-                    "stereo) is streamed, so long files need little memory.")
+        "speech2fap", help="estimate mouth and lip FAPs (and visemes) from speech",
+        description="Estimate mouth FAPs (and FAP 1 visemes) from a speech recording. " + _METHODS +
+                    " The audio (WAV/FLAC/OGG, any rate, mono or stereo) is streamed, so long "
+                    "files need little memory.")
     p.add_argument("input", help="speech audio file")
     p.add_argument("-o", "--output", required=True, help="output stream, .fap (text) or .fba (binary)")
+    p.add_argument("--method", choices=("auto", "phonetic", "network"), default="auto",
+                   help="auto (default: phonetic, or network when --weights is given), phonetic "
+                        "(best on real speech, whole file) or network (streaming, fastest)")
+    text = p.add_mutually_exclusive_group()
+    text.add_argument("--text", help="what was said (US English): force-aligned instead of "
+                                     "recognised (phonetic method)")
+    text.add_argument("--text-file", help="the transcript as a plain UTF-8 text file (Rhubarb's "
+                                          "dialog file)")
     p.add_argument("--fps", type=float, default=30.0, help="frame rate (default 30, the rate the shipped weights were trained at; "
                         "another rate changes the block length the network sees)")
     p.add_argument("--weights", default=None,
-                   help="'context' (default: the paper's network plus 2 past and 1 future block of context), 'paper' (the paper's 11 inputs), or a .npz from 'fapkit train'")
+                   help="network weights: 'context' (the default network: the paper's network plus 2 past and 1 future block of context), 'paper' (the paper's 11 inputs), or a .npz from 'fapkit train'")
     p.add_argument("--no-visemes", action="store_true", help="do not emit FAP 1 (visemes)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=run)
@@ -32,10 +52,12 @@ def run(args) -> int:
     import os
 
     from ..speech.files import speech_file_to_stream
+    from ..speech.phonetic import read_transcript
 
+    text = read_transcript(args.text_file) if args.text_file else args.text
     long_file = os.path.isfile(args.input) and os.path.getsize(args.input) > PROGRESS_BYTES
-    info = speech_file_to_stream(args.input, args.output, weights=args.weights, fps=args.fps,
-                                 visemes=not args.no_visemes,
+    info = speech_file_to_stream(args.input, args.output, method=args.method, text=text,
+                                 weights=args.weights, fps=args.fps, visemes=not args.no_visemes,
                                  progress=(not args.quiet) and long_file and sys.stderr.isatty())
     if not args.quiet:
         print(f"{args.output}: {info['frames']} frames at {info['fps']:g} fps "

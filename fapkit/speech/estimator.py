@@ -208,9 +208,29 @@ def sequence_from_arrays(numbers, values, vis_fields, fps, visemes=True, name="s
                                    viseme=np.asarray(vis_fields) if visemes else None, name=name)
 
 
-def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=30.0,
-                  visemes: bool = True, **kw) -> FapSequence:
-    """Estimate a FAP stream from speech (one shot, built on ``SpeechToFap``).
+#: The methods of ``speech_to_fap`` and ``fapkit speech2fap --method``.
+METHODS = ("auto", "phonetic", "network")
+
+
+def resolve_method(method: str, weights=None) -> str:
+    """``"phonetic"`` or ``"network"`` for a method name (``METHODS``).
+
+    ``auto`` is the phonetic estimator (phone recognition or transcript alignment ->
+    visemes; measured better than the network on real speech for a whole file: pauses, /p b m/
+    closure and open_jaw r, README "Speech to FAP"), unless ``weights`` are given: those are
+    the network's, so ``auto`` then means the network.
+    """
+    if method not in METHODS:
+        raise FapkitError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+    if method == "auto":
+        return "network" if weights is not None else "phonetic"
+    return method
+
+
+def speech_to_fap(path_or_array, rate: int | None = None, *, method: str = "auto", text=None,
+                  weights=None, fps=30.0, visemes: bool = True, progress: bool = False,
+                  **kw) -> FapSequence:
+    """Estimate a FAP stream from speech (one shot).
 
     Parameters
     ----------
@@ -218,19 +238,53 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, weights=None, fps=3
         An audio file (anything fapkit.audio.open_audio reads) or samples (full scale +-1).
     rate : int, optional
         Sample rate of an array (required for arrays, ignored for files).
-    weights, fps, visemes, **kw
-        As for ``SpeechToFap``.
+    method : {"auto", "phonetic", "network"}
+        ``phonetic``: pocketsphinx phone recognition (or alignment of ``text``) -> visemes ->
+        FAPs 3, 6, 7, 12, 13, the lip FAPs and FAP 1 (fapkit.speech.phonetic); ``network``: the
+        paper's streaming network (``SpeechToFap``: FAPs 3, 6, 7, 12, 13 and FAP 1); ``auto``
+        (default): see ``resolve_method``.
+    text : str, optional
+        What was said (US English), for the phonetic method: force-aligned instead of
+        recognised.
+    weights, **kw
+        The network's (``SpeechToFap``); only with ``method="network"`` (or ``auto``).
+    fps : float
+        Output frame rate.
+    visemes : bool
+        Also emit FAP 1.
+    progress : bool
+        Progress bar on stderr (phonetic method).
 
     Returns
     -------
     FapSequence
-        ``n`` frames at ``fps`` (one per complete block), FAPs 3, 6, 7, 12, 13 in FAPU (and FAP 1).
+        ``n`` frames at ``fps`` (one per complete block), FAPs in FAPU (and FAP 1).
 
     Raises
     ------
     FapkitError
-        Bad audio (see audio.load_audio), or a signal shorter than one block.
+        Bad audio (see audio.load_audio), a signal shorter than one block, an unknown method,
+        or options of one method given to the other.
+    TranscriptError
+        An empty or non-English transcript.
     """
+    method = resolve_method(method, weights)
+    if method == "phonetic":
+        if kw:
+            raise FapkitError(f"speech_to_fap: {', '.join(sorted(kw))} only apply to "
+                              "method='network'")
+        from .phonetic import phonetic_to_fap
+        if isinstance(path_or_array, np.ndarray) or isinstance(path_or_array, (list, tuple)):
+            return phonetic_to_fap(path_or_array, rate, fps=fps, text=text, progress=progress,
+                                   visemes=visemes)
+        x, _ = audio.load_audio(path_or_array)
+        seq = phonetic_to_fap(x, audio.TARGET_RATE, fps=fps, text=text, progress=progress,
+                              visemes=visemes)
+        seq.name = audio_io.audio_name(path_or_array).rsplit("/", 1)[-1]
+        return seq
+    if text is not None:
+        raise FapkitError("speech_to_fap: text= needs method='phonetic' (or 'auto'); the network "
+                          "does not use a transcript")
     if isinstance(path_or_array, np.ndarray) or isinstance(path_or_array, (list, tuple)):
         if rate is None:
             raise FapkitError("speech_to_fap: pass rate= (Hz) with an array of samples")

@@ -1,6 +1,10 @@
 """Speech files to FAP streams, streamed: the audio is read a block at a time and the frames are
 written as they become final, so memory stays flat however long the file is.
 
+Two estimators (``method``): the paper's streaming network (``SpeechToFap``) and the phonetic
+estimator (``phonetic.PhoneticToFap``: pocketsphinx phones or a transcript's alignment ->
+visemes), both fed the same blocks.
+
 ``speech_file_to_stream`` writes any registered format through the registry's ``open_writer``
 (``.fap`` byte-identical to writing the whole sequence; ``.fba`` in blocks, each starting with
 an I-plane); ``speech_file_to_sequence`` gives the whole sequence; ``iter_speech_file`` yields
@@ -18,7 +22,7 @@ from ..errors import AudioWarning, FapkitError
 from ..io import registry
 from ..stream import FapSequence
 from . import audio
-from .estimator import SpeechToFap, sequence_from_arrays
+from .estimator import SpeechToFap, resolve_method, sequence_from_arrays
 from .network import OUTPUT_FAPS
 
 __all__ = ["speech_file_to_stream", "speech_file_to_sequence", "iter_speech_file", "READ_SECONDS"]
@@ -49,8 +53,9 @@ def _name(path) -> str:
     return str(path).replace("\\", "/").rsplit("/", 1)[-1]
 
 
-def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=False):
-    """Stream a file through ``SpeechToFap``, yielding the frames as they become final.
+def iter_speech_file(path, *, method="auto", text=None, weights=None, fps=30.0, visemes=True,
+                     progress=False):
+    """Stream a file through an estimator, yielding the frames as they become final.
 
     The audio is read ``READ_SECONDS`` at a time (mixed to mono, resampled in the stream), so
     memory does not grow with the length of the file.
@@ -58,14 +63,18 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
     Parameters
     ----------
     path : str or os.PathLike, speech audio (see ``fapkit.audio.open_audio``)
-    weights, fps, visemes : as for ``SpeechToFap``
+    method : "auto", "phonetic" or "network" (estimator.resolve_method)
+    text : str or None, the transcript (phonetic method)
+    weights, fps, visemes : as for ``SpeechToFap`` (weights: the network only)
     progress : bool, show a progress bar (seconds of audio) on stderr
 
     Yields
     ------
     FapSequence
         A chunk of consecutive frames (numbered from 0 over the whole file) at ``fps``, named
-        after the file: FAPs 3, 6, 7, 12, 13 in FAPU, and FAP 1 when ``visemes``.
+        after the file: FAPs 3, 6, 7, 12, 13 in FAPU (the phonetic method: also the lip FAPs
+        ``phonetic.OUTPUT_FAPS``), and FAP 1 when ``visemes``. The network's frames come with
+        at most two frames of delay; the phonetic estimator's a stretch (up to 16 s) at a time.
 
     Raises
     ------
@@ -76,11 +85,20 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
     """
     from tqdm import tqdm
 
+    method = resolve_method(method, weights)
+    if method == "network" and text is not None:
+        raise FapkitError("a transcript needs method 'phonetic' (or 'auto'); the network does "
+                          "not use one")
+    if method == "phonetic" and weights is not None:
+        raise FapkitError("weights are the network's; they need method 'network' (or 'auto')")
     f, rate = _open(path)
     name = _name(path)
     n = 0
     with f:
-        est = SpeechToFap(weights, fps, visemes, rate)
+        if method == "phonetic":
+            est = _PhoneticFile(rate, fps, text, visemes, str(path), f.frames / rate)
+        else:
+            est = SpeechToFap(weights, fps, visemes, rate)
         step = int(READ_SECONDS * rate)
         bar = tqdm(total=f.frames / rate, unit="s", unit_scale=False, disable=not progress,
                    desc="speech2fap", bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s audio")
@@ -95,7 +113,8 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
                 bar.update(len(block) / rate)
                 if len(part[0]):
                     n += len(part[0])
-                    yield sequence_from_arrays(*part, fps, visemes, name)
+                    yield est.sequence(part, name) if method == "phonetic" else \
+                        sequence_from_arrays(*part, fps, visemes, name)
         finally:
             bar.close()
         part = est.flush_arrays()
@@ -103,19 +122,46 @@ def iter_speech_file(path, *, weights=None, fps=30.0, visemes=True, progress=Fal
     if n == 0:
         raise FapkitError(f"{path}: audio shorter than one block of 1/{fps:g} s; nothing to estimate")
     if len(part[0]):
-        yield sequence_from_arrays(*part, fps, visemes, name)
+        yield est.sequence(part, name) if method == "phonetic" else \
+            sequence_from_arrays(*part, fps, visemes, name)
 
 
-def speech_file_to_sequence(path, *, weights=None, fps=30.0, visemes=True,
-                            progress=False) -> FapSequence:
+class _PhoneticFile:
+    """The phonetic estimator behind the file loop: resamples to 16 kHz in the stream
+    (fapkit.audio.StreamResampler, as ``SpeechToFap`` does) and makes the chunks."""
+
+    def __init__(self, rate, fps, text, visemes, source, total_s):
+        from ..audio import StreamResampler
+        from .phonetic import PhoneticToFap
+        self.est = PhoneticToFap(fps, text=text, visemes=visemes, source=source, total_s=total_s)
+        self.resampler = StreamResampler(rate, audio.TARGET_RATE)
+        self.fps = fps
+
+    def feed_arrays(self, mono):
+        return self.est.feed_arrays(self.resampler.feed(mono))
+
+    def flush_arrays(self):
+        a = self.est.feed_arrays(self.resampler.flush())
+        b = self.est.flush_arrays()
+        return tuple(np.concatenate([x, y]) for x, y in zip(a, b))
+
+    def sequence(self, part, name) -> FapSequence:
+        numbers, values, fap1 = part
+        return FapSequence(self.fps, numbers, np.tile(self.est.mask, (len(numbers), 1)), values,
+                           fap1, None, name)
+
+
+def speech_file_to_sequence(path, *, method="auto", text=None, weights=None, fps=30.0,
+                            visemes=True, progress=False) -> FapSequence:
     """The whole FapSequence of a speech file, read in blocks (see ``iter_speech_file``;
     ``speech_file_to_stream`` writes the frames as they come instead)."""
-    return FapSequence.concatenate(iter_speech_file(path, weights=weights, fps=fps,
-                                                    visemes=visemes, progress=progress))
+    return FapSequence.concatenate(iter_speech_file(path, method=method, text=text,
+                                                    weights=weights, fps=fps, visemes=visemes,
+                                                    progress=progress))
 
 
-def speech_file_to_stream(path, output, *, format=None, weights=None, fps=30.0, visemes=True,
-                          progress=False, writer_options=None) -> dict:
+def speech_file_to_stream(path, output, *, format=None, method="auto", text=None, weights=None,
+                          fps=30.0, visemes=True, progress=False, writer_options=None) -> dict:
     """Estimate FAPs from a speech file and write them to ``output`` as they are computed.
 
     The output goes through ``fapkit.io.registry.open_writer``: ``.fap`` text is byte-identical
@@ -130,6 +176,7 @@ def speech_file_to_stream(path, output, *, format=None, weights=None, fps=30.0, 
     path : str or os.PathLike, speech audio (see ``fapkit.audio.open_audio``)
     output : str, os.PathLike or binary file object
     format : str or None, a registered format name; None: from ``output``'s extension
+    method, text : as for ``iter_speech_file``
     weights, fps, visemes : as for ``SpeechToFap`` (``fps``: frames per second of the output)
     progress : bool, show a progress bar on stderr
     writer_options : dict or None, the format's writer options (e.g. ``fap_quant`` for .fba)
@@ -142,7 +189,8 @@ def speech_file_to_stream(path, output, *, format=None, weights=None, fps=30.0, 
     registry.format_for_output(source_name(output), format)
     if isinstance(output, (str, os.PathLike)):
         check_output(output)
-    chunks = iter_speech_file(path, weights=weights, fps=fps, visemes=visemes, progress=progress)
+    chunks = iter_speech_file(path, method=method, text=text, weights=weights, fps=fps,
+                              visemes=visemes, progress=progress)
     n, last = 0, -1
     try:
         first = next(chunks, None)     # input errors (not audio, too short) before any output
@@ -156,5 +204,9 @@ def speech_file_to_stream(path, output, *, format=None, weights=None, fps=30.0, 
                 chunk = next(chunks, None)
     finally:
         chunks.close()                 # the audio file, when the writer failed first
-    faps = sorted(([1] if visemes else []) + list(OUTPUT_FAPS))
+    if resolve_method(method, weights) == "phonetic":
+        from .phonetic import OUTPUT_FAPS as sent
+    else:
+        sent = OUTPUT_FAPS
+    faps = sorted(([1] if visemes else []) + list(sent))
     return {"frames": n, "fps": float(fps), "duration": (last + 1) / float(fps), "faps": faps}

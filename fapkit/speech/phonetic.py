@@ -48,11 +48,11 @@ CUT_WINDOW_S = 0.25
 
 #: Energy gate (10 ms frames): a frame is quiet when its energy is below
 #: max(noise floor + GATE_FLOOR_DB, speech peak - GATE_RELATIVE_DB, GATE_ABSOLUTE_DB).
-GATE_FLOOR_DB = 10.0
+GATE_FLOOR_DB = 6.0
 GATE_RELATIVE_DB = 40.0
 GATE_ABSOLUTE_DB = -75.0
 #: Quiet runs at least this long are pauses (s); shorter dips are stops and weak consonants.
-GATE_MIN_PAUSE_S = 0.12
+GATE_MIN_PAUSE_S = 0.25
 #: Percentile of a stretch's frame energies taken as its noise floor, and of its speech peak.
 FLOOR_PERCENTILE = 5.0
 PEAK_PERCENTILE = 99.0
@@ -528,7 +528,7 @@ def _prepare(samples, rate, what) -> np.ndarray:
         raise FapkitError(f"{what}: pass rate= (Hz) with the samples")
     x = audio.mix_to_mono(np.asarray(samples), source="<array>")
     x = audio.check_samples(x, source="<array>")
-    rate = audio.check_rate(rate, source="<array>")
+    rate = audio.check_speech_rate(rate, source="<array>")
     if rate != audio.TARGET_RATE:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", AudioWarning)

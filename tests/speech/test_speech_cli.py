@@ -105,7 +105,8 @@ def test_demo_without_render(tmp_path, capsys):
     text = capsys.readouterr().out
     assert (out / "sample.fap").exists() and (out / "sample_faps.png").exists()
     assert "validate: 0 finding(s)" in text
-    assert fapkit.read(out / "sample.fap").faps_used() == [1, 3, 6, 7, 12, 13]
+    from fapkit.speech.phonetic import OUTPUT_FAPS      # the default (auto) method's FAPs
+    assert fapkit.read(out / "sample.fap").faps_used() == sorted([1, *OUTPUT_FAPS])
 
 
 def test_train_video_targets_missing(tmp_path, capsys):
@@ -180,7 +181,8 @@ def test_speech2fap_failure_leaves_no_output(tmp_path, monkeypatch, capsys):
         calls["n"] = 0
         out = tmp_path / f"s.{ext}"
         out.write_bytes(b"old")
-        assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet"]) == 2
+        assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--quiet",
+                     "--method", "network"]) == 2
         assert "simulated failure" in capsys.readouterr().err
         assert out.read_bytes() == b"old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.fap", "s.fba"]

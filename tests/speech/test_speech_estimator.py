@@ -46,7 +46,7 @@ def test_streaming_equals_batch_random_chunks(weights):
 def test_streaming_equals_batch_at_44k():
     from scipy.signal import resample_poly
     x = resample_poly(_speechy(16000 * 3, seed=4), 441, 160).astype(np.float32)
-    batch = speech_to_fap(x, 44100)
+    batch = speech_to_fap(x, 44100, method="network")
     got = _stream(SpeechToFap(rate=44100), x, np.random.default_rng(2), 5000)
     assert got == batch and len(batch) == 90
 
@@ -67,11 +67,11 @@ def test_latency_at_most_two_frames():
 
 
 def test_frame_numbers_fields_and_visemes():
-    seq = speech_to_fap(_speechy(16000 * 2), 16000)
+    seq = speech_to_fap(_speechy(16000 * 2), 16000, method="network")
     assert len(seq) == 60 and seq.frame_numbers.tolist() == list(range(60))
     assert seq.faps_used() == [1, 3, 6, 7, 12, 13]
     assert seq.viseme[:, 0].max() <= 14 and seq.viseme[:, 2].max() <= 63
-    no_vis = speech_to_fap(_speechy(16000 * 2), 16000, visemes=False)
+    no_vis = speech_to_fap(_speechy(16000 * 2), 16000, visemes=False, method="network")
     assert no_vis.faps_used() == [3, 6, 7, 12, 13]
     assert np.array_equal(no_vis.values, seq.values)
 
