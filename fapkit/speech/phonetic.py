@@ -234,7 +234,8 @@ def read_transcript(path) -> str:
         Not UTF-8 (naming the byte offset), or unreadable.
     """
     try:
-        data = open(path, "rb").read()
+        with open(path, "rb") as f:
+            data = f.read()
     except OSError as exc:
         raise TranscriptError(f"{path}: cannot read the transcript ({exc.strerror})") from None
     try:
