@@ -43,7 +43,7 @@ against both.
 Real sets (issue 10): ``--set DIR`` (repeatable; ``DIR:SPLIT`` keeps one split of a corpus,
 ``DIR:KEY=VALUE`` the entries with that corpus.json value, e.g. ``eval_mfa:align=mfa-textgrid``)
 scores sets in the corpus layout of tools/make_real_corpus.py / make_eval_sets.py, per method
-(``--methods``: ``network`` = ``speech_to_fap(x, 16000)`` with each of ``--weights``,
+(``--methods``: ``network`` = ``speech_to_fap(x, 16000, method="network")`` with each of ``--weights``,
 ``phonetic`` and ``phonetic+text`` = ``fapkit.speech.phonetic.phonetic_to_fap`` without and
 with the entry's transcript (skipped with a note while that module cannot be imported), and
 ``energy`` = the envelope baseline below), with the measures of issue 10:
@@ -116,7 +116,7 @@ def speech_energy(x16: np.ndarray, within_db: float = 20.0) -> np.ndarray:
 
 def estimate(x16, weights, **kw) -> tuple:
     """FAPU (n, 5) of FAPs 3, 6, 7, 12, 13 and viseme_select1 (n,)."""
-    seq = speech_to_fap(x16, 16000, weights=weights, visemes=True, **kw)
+    seq = speech_to_fap(x16, 16000, weights=weights, visemes=True, method="network", **kw)
     return (seq.values[:, [spec.fap(n).index for n in OUTPUT_FAPS]].astype(np.float64),
             seq.viseme[:, 0].copy())
 
@@ -489,7 +489,7 @@ def run_method(method: str, clip: dict, weights=None, gain: float = 1.0):
     x = clip["x"]
     if method == "network":
         return speech_to_fap(x, 16000, weights=None if weights in (None, "default") else weights,
-                             visemes=True)
+                             visemes=True, method="network")
     if method in ("phonetic", "phonetic+text"):
         from fapkit.speech.phonetic import phonetic_to_fap
         text = clip.get("text") if method == "phonetic+text" else None
