@@ -323,9 +323,7 @@ class PhoneticToFap:
 
     def __init__(self, fps: float = 30.0, *, text=None, visemes: bool = True, recogniser=None,
                  source: str = "<audio>", max_stretch_s: float = MAX_STRETCH_S, total_s=None):
-        self.fps = float(fps)
-        if not self.fps > 0:
-            raise FapkitError(f"fps must be > 0, got {fps}")
+        self.fps = audio.check_speech_fps(fps)   # one range for both methods (fapkit.rates)
         self.visemes = bool(visemes)
         self.rec = recogniser if recogniser is not None else _phones.Recogniser(METHOD)
         self.rec.reset()            # the same file gives the same frames whatever came before
