@@ -90,3 +90,20 @@ def test_library_messages_name_no_cli_option():
                     if isinstance(sub, ast.Constant) and isinstance(sub.value, str) and "--" in sub.value:
                         bad.append(f"{rel}:{node.lineno}: {sub.value}")
     assert bad == []
+
+
+def test_speech_argument_errors_are_value_errors():
+    # issue 11: bad arguments of the speech producer are ArgumentError, so `except ValueError` works
+    import numpy as np
+
+    from fapkit.speech.estimator import speech_to_fap
+    from fapkit.speech.vad import SpeechDetector
+    x = np.zeros(16000, np.float32)
+    with pytest.raises(ValueError, match="method 'guess'"):
+        speech_to_fap(x, 16000, method="guess")
+    with pytest.raises(ValueError, match="pass rate="):
+        speech_to_fap(x)
+    with pytest.raises(ValueError, match=r"audio must be \(n,\) or \(n, channels\)"):
+        speech_to_fap(np.zeros((10, 2, 2), np.float32), 16000, method="network")
+    with pytest.raises(ValueError, match="lookahead must be 0 or 1"):
+        SpeechDetector(30.0, lookahead=3)

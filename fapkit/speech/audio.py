@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from ..audio import audio_name, check_rate, mix_to_mono, open_audio, resample
-from ..errors import AudioWarning, DecodeError, FapkitError
+from ..errors import ArgumentError, AudioWarning, DecodeError, FapkitError
 
 #: The analysis rate of the estimator (paper section 5: "sampled with 16 kHz").
 TARGET_RATE = 16000
@@ -114,10 +114,10 @@ def check_samples(samples, *, source="<audio>", clip_warning: bool = True, offse
     """
     x = np.asarray(samples)
     if x.ndim != 1:
-        raise FapkitError(f"{source}: expected mono samples of shape (n,), got {x.shape}; mix "
+        raise ArgumentError(f"{source}: expected mono samples of shape (n,), got {x.shape}; mix "
                           "channels first (fapkit.audio.mix_to_mono)")
     if x.dtype.kind in "iu":
-        raise FapkitError(f"{source}: expected float samples in [-1, 1], got {x.dtype}; divide "
+        raise ArgumentError(f"{source}: expected float samples in [-1, 1], got {x.dtype}; divide "
                           "integer PCM by its full scale first")
     x = x.astype(np.float32, copy=False)
     if len(x) == 0:

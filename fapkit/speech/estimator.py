@@ -88,18 +88,18 @@ class SpeechToFap:
         self._vad = (SpeechDetector(self.fps, lookahead=min(1, self.net.future))
                      if pauses == "vad" else None)
         k = self.net.n_inputs // (1 + self.net.past + self.net.future)
-        self._z = np.zeros((0, k))          # standardised features of blocks _z0 ..
-        self._zpause = np.zeros(0, bool)
-        self._z0 = 0
+        self._feat = np.zeros((0, k))          # standardised features of blocks _feat0 ..
+        self._feat_pause = np.zeros(0, bool)
+        self._feat0 = 0
         self._n_net = 0                     # frames through the network so far
         self._use_head = self.visemes and self.net.has_viseme_head
         # /p b m/ jaw closure from the viseme head, when the weights ask for it (their card)
         self._closure = (float(self.net.meta.get("bilabial_closure") or 0.0)
                          if self.net.has_viseme_head else 0.0)
         width = len(OUTPUT_FAPS) + (spec.NUM_VISEMES if self._use_head else 0)
-        self._p = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _p0 ..
-        self._ppause = np.zeros(0, bool)
-        self._p0 = 0
+        self._out = np.zeros((0, width))      # decayed outputs (+ viseme probs) of frames _out0 ..
+        self._out_pause = np.zeros(0, bool)
+        self._out0 = 0
         self._n_out = 0                     # frames emitted
         self._first = None                  # p of frame 0 (start padding of eq. 9)
         self._done = False
@@ -126,24 +126,24 @@ class SpeechToFap:
             if final:
                 speech = np.concatenate([speech, self._vad.flush()])
             if len(speech):
-                self._zpause = np.concatenate([self._zpause, ~speech])
+                self._feat_pause = np.concatenate([self._feat_pause, ~speech])
         if not final and len(f["inputs"]) == 0:
             return _EMPTY
         if len(f["inputs"]):
             if self._vad is None:
                 pause = postprocess.detect_pauses(f["energy_db"], f["peak_db"],
                                                   self.pause_floor_db, self.pause_relative_db)
-                self._zpause = np.concatenate([self._zpause, pause])
-            self._z = np.concatenate([self._z, net.standardise(f[net.feature_key])])
+                self._feat_pause = np.concatenate([self._feat_pause, pause])
+            self._feat = np.concatenate([self._feat, net.standardise(f[net.feature_key])])
         n_blocks = self.fx.blocks_done
         upto = n_blocks if final else n_blocks - future
-        upto = min(upto, self._z0 + len(self._zpause))     # blocks with a pause decision
+        upto = min(upto, self._feat0 + len(self._feat_pause))     # blocks with a pause decision
         if upto > self._n_net:
             idx = np.arange(self._n_net, upto)
-            X = np.concatenate([self._z[np.clip(idx + off, 0, n_blocks - 1) - self._z0]
+            X = np.concatenate([self._feat[np.clip(idx + off, 0, n_blocks - 1) - self._feat0]
                                 for off in range(-past, future + 1)], axis=1)
             y = net.forward(X)
-            pz = self._zpause[idx - self._z0]
+            pz = self._feat_pause[idx - self._feat0]
             probs = net.viseme_probabilities(X) if (self._use_head or self._closure) else None
             if self._closure:
                 y = postprocess.bilabial_closure(y, probs[:, vis.viseme_number("PP")],
@@ -154,26 +154,26 @@ class SpeechToFap:
                 p = np.concatenate([p, probs], axis=1)
             if self._first is None:
                 self._first = p[0].copy()
-            self._p = np.concatenate([self._p, p])
-            self._ppause = np.concatenate([self._ppause, pz])
+            self._out = np.concatenate([self._out, p])
+            self._out_pause = np.concatenate([self._out_pause, pz])
             self._n_net = upto
-            keep = max(0, upto - past) - self._z0
+            keep = max(0, upto - past) - self._feat0
             if keep > 0:
-                self._z, self._zpause = self._z[keep:], self._zpause[keep:]
-                self._z0 += keep
+                self._feat, self._feat_pause = self._feat[keep:], self._feat_pause[keep:]
+                self._feat0 += keep
         out_upto = self._n_net if final else self._n_net - 1
         if out_upto <= self._n_out:
             return (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
                     np.zeros((0, NUM_VISEME_FIELDS), np.int32))
         i0 = self._n_out
-        rows = self._p[i0 - self._p0:out_upto - self._p0]
-        before = self._p[i0 - 1 - self._p0] if i0 > 0 else self._first
-        after = (self._p[out_upto - self._p0] if out_upto < self._n_net else self._p[-1])
+        rows = self._out[i0 - self._out0:out_upto - self._out0]
+        before = self._out[i0 - 1 - self._out0] if i0 > 0 else self._first
+        after = (self._out[out_upto - self._out0] if out_upto < self._n_net else self._out[-1])
         smooth = postprocess.lowpass(rows, before, after)
         k = len(OUTPUT_FAPS)
         normalised = postprocess.halved_to_normalised(smooth[:, :k])
         values = postprocess.normalised_to_fapu(normalised)
-        pause = self._ppause[i0 - self._p0:out_upto - self._p0]
+        pause = self._out_pause[i0 - self._out0:out_upto - self._out0]
         if not self.visemes:
             vis_fields = np.zeros((len(values), NUM_VISEME_FIELDS), np.int32)
         elif self._use_head:
@@ -181,10 +181,10 @@ class SpeechToFap:
         else:
             vis_fields = vis.fap1_from_mouth(normalised, pause)
         self._n_out = out_upto
-        keep = (out_upto - 1) - self._p0         # keep the last emitted row for eq. 9
+        keep = (out_upto - 1) - self._out0         # keep the last emitted row for eq. 9
         if keep > 0:
-            self._p, self._ppause = self._p[keep:], self._ppause[keep:]
-            self._p0 += keep
+            self._out, self._out_pause = self._out[keep:], self._out_pause[keep:]
+            self._out0 += keep
         return np.arange(i0, out_upto, dtype=np.int64), values, vis_fields
 
     def _frames(self, numbers, values, vis_fields) -> list:
@@ -262,7 +262,7 @@ def resolve_method(method: str, weights=None) -> str:
     the network's, so ``auto`` then means the network.
     """
     if method not in METHODS:
-        raise FapkitError(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        raise ArgumentError(f"method {method!r}: expected one of {', '.join(METHODS)}")
     if method == "auto":
         return "network" if weights is not None else "phonetic"
     return method
@@ -312,7 +312,7 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, method: str = "auto
     method = resolve_method(method, weights)
     if method == "phonetic":
         if kw:
-            raise FapkitError(f"speech_to_fap: {', '.join(sorted(kw))} only apply to "
+            raise ArgumentError(f"speech_to_fap: {', '.join(sorted(kw))} only apply to "
                               "method='network'")
         from .phonetic import phonetic_to_fap
         if isinstance(path_or_array, np.ndarray) or isinstance(path_or_array, (list, tuple)):
@@ -324,11 +324,11 @@ def speech_to_fap(path_or_array, rate: int | None = None, *, method: str = "auto
         seq.name = audio_io.audio_name(path_or_array).rsplit("/", 1)[-1]
         return seq
     if text is not None:
-        raise FapkitError("speech_to_fap: text= needs method='phonetic' (or 'auto'); the network "
+        raise ArgumentError("speech_to_fap: text= needs method='phonetic' (or 'auto'); the network "
                           "does not use a transcript")
     if isinstance(path_or_array, np.ndarray) or isinstance(path_or_array, (list, tuple)):
         if rate is None:
-            raise FapkitError("speech_to_fap: pass rate= (Hz) with an array of samples")
+            raise ArgumentError("speech_to_fap: pass rate= (Hz) with an array of samples")
         x = np.asarray(path_or_array)
         source = "<array>"
         x = audio.check_samples(audio_io.mix_to_mono(x), source=source)

@@ -33,7 +33,7 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 
 LPC_ORDER = 10
 PRE_EMPHASIS = 0.97
@@ -49,7 +49,7 @@ N_FEATURES = 1 + LPC_ORDER
 def fps_fraction(fps) -> Fraction:
     """fps as an exact fraction (29.97 -> 2997/100); refuses non-positive rates."""
     if not np.isfinite(fps) or fps <= 0:
-        raise FapkitError(f"frame rate must be a positive number, got {fps}")
+        raise ArgumentError(f"frame rate must be a positive number, got {fps}")
     return Fraction(fps).limit_denominator(100000)
 
 

@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 
 from .._files import check_output, source_name
-from ..errors import AudioWarning, FapkitError
+from ..errors import ArgumentError, AudioWarning, FapkitError
 from ..io import registry
 from ..stream import FapSequence
 from . import audio
@@ -88,10 +88,10 @@ def iter_speech_file(path, *, method="auto", text=None, weights=None, fps=30.0, 
 
     method = resolve_method(method, weights)
     if method == "network" and text is not None:
-        raise FapkitError("a transcript needs method 'phonetic' (or 'auto'); the network does "
+        raise ArgumentError("a transcript needs method 'phonetic' (or 'auto'); the network does "
                           "not use one")
     if method == "phonetic" and weights is not None:
-        raise FapkitError("weights are the network's; they need method 'network' (or 'auto')")
+        raise ArgumentError("weights are the network's; they need method 'network' (or 'auto')")
     f, rate = _open(path)
     name = _name(path)
     n = 0

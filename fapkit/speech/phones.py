@@ -28,7 +28,7 @@ import re
 
 import numpy as np
 
-from ..errors import FapkitError, MissingDependencyError
+from ..errors import ArgumentError, FapkitError, MissingDependencyError
 
 #: pocketsphinx's frame rate (frames per second; its ``frate`` default, 10 ms frames).
 FRAME_RATE = 100
@@ -106,7 +106,7 @@ class Recogniser:
 
     def __init__(self, method: str = "allphone", **settings):
         if method not in ("allphone", "words"):
-            raise FapkitError(f"phone recognition method {method!r}: expected 'allphone' or 'words'")
+            raise ArgumentError(f"phone recognition method {method!r}: expected 'allphone' or 'words'")
         self.method = method
         self.settings = {**SETTINGS[method], **settings}
         self._rec = None

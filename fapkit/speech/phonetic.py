@@ -31,7 +31,7 @@ import warnings
 import numpy as np
 
 from .. import spec
-from ..errors import AlignmentWarning, AudioWarning, FapkitError, TranscriptError
+from ..errors import AlignmentWarning, ArgumentError, AudioWarning, FapkitError, TranscriptError
 from ..stream import FapSequence, normalization_scale
 from . import audio, features, phones as _phones, visemes as vis
 
@@ -524,7 +524,7 @@ def phone_segments(samples, rate, *, text=None, recogniser=None) -> list:
 def _prepare(samples, rate, what) -> np.ndarray:
     """float32 mono (n,) at 16 kHz from samples (n,) / (n, ch) at ``rate``."""
     if rate is None:
-        raise FapkitError(f"{what}: pass rate= (Hz) with the samples")
+        raise ArgumentError(f"{what}: pass rate= (Hz) with the samples")
     x = audio.mix_to_mono(np.asarray(samples), source="<array>")
     x = audio.check_samples(x, source="<array>")
     rate = audio.check_speech_rate(rate, source="<array>")

@@ -444,7 +444,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         shapes = [W.shape[1] for W in start.weights[:-1]]
         if ((start.past, start.future, start.input_kind, tuple(shapes))
                 != (past, future, input_kind, tuple(hidden))):
-            raise FapkitError(f"--init weights have context ({start.past}, {start.future}), "
+            raise FapkitError(f"start weights have context ({start.past}, {start.future}), "
                               f"inputs {start.input_kind}, hidden {shapes}; this run asks for "
                               f"({past}, {future}), {input_kind}, {list(hidden)}")
         mean, std = start.mean, start.std           # the inputs as the start network saw them

@@ -61,7 +61,7 @@ import warnings
 import numpy as np
 from scipy import fft as sfft
 
-from ..errors import FapkitError
+from ..errors import ArgumentError
 from ._blocks import peak_normalised, windowed_blocks
 from .features import block_boundaries, fps_fraction
 
@@ -117,7 +117,7 @@ class SpeechDetector:
     def __init__(self, fps=30.0, lookahead: int = 1, keep_detail: bool = False):
         fps_fraction(fps)
         if lookahead not in (0, 1):
-            raise FapkitError(f"SpeechDetector: lookahead must be 0 or 1, got {lookahead!r}")
+            raise ArgumentError(f"SpeechDetector: lookahead must be 0 or 1, got {lookahead!r}")
         self.fps, self.lookahead = fps, int(lookahead)
         self._buf = np.zeros(0, np.float32)      # samples from _start on (not yet in a block)
         self._start = 0

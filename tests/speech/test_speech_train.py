@@ -315,7 +315,7 @@ def test_train_cli_on_a_folder_of_recordings(tmp_path, monkeypatch):
 def test_train_init_starts_from_given_weights_and_checks_the_shape(tmp_path):
     pytest.importorskip("torch")
     _tiny_corpus(tmp_path / "c")
-    with pytest.raises(FapkitError, match="--init weights have context"):
+    with pytest.raises(FapkitError, match="start weights have context"):
         train(tmp_path / "c", hidden=(4, 3), epochs=1, viseme_hidden=(), speed_perturb=(),
               init="paper", log=lambda s: None)
     net = train(tmp_path / "c", epochs=1, viseme_hidden=(), speed_perturb=(), init="paper",
