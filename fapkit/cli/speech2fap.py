@@ -22,11 +22,12 @@ _METHODS = (
     "FAP 1; the mouth is neutral in pauses. A whole-file method: frames come a stretch (up to "
     "16 s) at a time; about 13x real time on one core including start-up for a 1-minute file. "
     "On real recordings without a transcript: open_jaw r 0.66-0.93 per set, pause frames "
-    "neutral 94-97 %, p/b/m closed 57-62 %; with --text: r 0.91-1.00, p/b/m closed 84-100 %; "
+    "neutral 81-97 %, p/b/m closed 59-66 %; with --text: r 0.91-1.00, p/b/m closed 84-100 %; "
     "steady noise at -26 dBFS defeats the recogniser. "
     "network: the paper's small network on energy + LPC, streaming with 2 frames of latency, "
     "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only; on the same recordings r "
-    "0.64-0.84, pause frames neutral 30-95 %, p/b/m closed 4-39 %.")
+    "0.64-0.86, pause frames neutral 81-98 %, p/b/m closed 37-56 % (tools/eval_speech.py, "
+    "seven real sets, 2026-12-18).")
 
 
 def register(subparsers) -> None:
