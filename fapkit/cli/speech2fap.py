@@ -38,6 +38,9 @@ def register(subparsers) -> None:
                     "files need little memory.")
     p.add_argument("input", help="speech audio file")
     p.add_argument("-o", "--output", required=True, help="output stream: .fap (text), .fba (binary) or any other registered format by its extension (.tsv, .dat, .visemes.json, ...)")
+    p.add_argument("--format", metavar="NAME",
+                   help="output format when the extension does not say (.csv, .json): fap, fba, "
+                        "visemes-json, visemes-csv, rhubarb-tsv, rhubarb-json, moho-dat, fap-csv")
     p.add_argument("--method", choices=("auto", "phonetic", "network"), default="auto",
                    help="auto (default: phonetic, or network when --weights is given), phonetic "
                         "(best on real speech, whole file) or network (streaming, fastest)")
@@ -64,7 +67,7 @@ def run(args) -> int:
 
     text = read_transcript(args.text_file) if args.text_file else args.text
     long_file = os.path.isfile(args.input) and os.path.getsize(args.input) > PROGRESS_BYTES
-    info = speech_file_to_stream(args.input, args.output, method=args.method, text=text,
+    info = speech_file_to_stream(args.input, args.output, format=args.format, method=args.method, text=text,
                                  weights=args.weights, fps=args.fps, visemes=not args.no_visemes,
                                  progress=(not args.quiet) and long_file and sys.stderr.isatty())
     if not args.quiet:

@@ -198,3 +198,16 @@ def test_speech2fap_fba_frame_rate_refused_before_any_file(tmp_path, capsys):
     assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--fps", "29.3"]) == 2
     assert "s.fba: frame rate 29.3 cannot be written" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_speech2fap_format_names_a_shared_extension(tmp_path, capsys):
+    # .csv is written by two formats: without --format one line lists them, with it the file is fap-csv
+    out = tmp_path / "s.csv"
+    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--method", "network", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "visemes-csv, fap-csv" in err[0] and not out.exists()
+    assert main(["speech2fap", str(SAMPLE), "-o", str(out), "--method", "network", "--quiet",
+                 "--format", "fap-csv"]) == 0
+    seq = fapkit.read(out)
+    api = speech_to_fap(SAMPLE, method="network")
+    assert np.array_equal(seq.values, api.values) and np.array_equal(seq.mask, api.mask)
