@@ -62,8 +62,8 @@ def test_a_face_file_read_as_a_stream_says_its_kind_and_the_cli_adds_the_options
     assert info.value.file_kind is None and error_message(info.value) == str(info.value)
 
 
-#: Packages other helpers are rewriting at the time of this test (their messages are theirs).
-_NOT_CHECKED = ("cli", "speech", "io/fba", "io/_arith")
+#: The command line may name its own options; the library may not.
+_NOT_CHECKED = ("cli",)
 
 
 def _raised_strings(tree):

@@ -423,7 +423,7 @@ def train(corpus_dir, *, past: int = 0, future: int = 0, hidden=PAPER_HIDDEN, ep
         tr = [e for e in tr if e.get("video_targets")]
         if not tr:
             raise FapkitError(f"{corpus_dir}: no utterance has video targets "
-                              "(tools/make_speech_corpus.py --video-targets N)")
+                              "(tools/make_speech_corpus.py makes them, its video-targets option)")
         speed_perturb = ()
     selection, va = selection_entries(entries, log)
     if not va:
