@@ -32,11 +32,13 @@ import argparse
 import io
 import json
 import os
-import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from make_speech_corpus import link_or_copy  # noqa: E402
 
 RATE = 16000
 CONDITIONS = ("noise26", "hum", "reverb", "mp3", "opus", "level-40", "level-20", "level0")
@@ -174,13 +176,9 @@ def main(argv=None) -> int:
             clipped = float(np.mean(np.abs(y) >= 1.0))
             sf.write(out / f"{e['id']}.wav", np.clip(y, -1, 32767 / 32768), RATE, subtype="PCM_16")
             for suffix in (".segs", ".lab", ".npz", ".fap"):
-                a, b = args.src / f"{e['id']}{suffix}", out / f"{e['id']}{suffix}"
+                a = args.src / f"{e['id']}{suffix}"
                 if a.exists():
-                    b.unlink(missing_ok=True)
-                    try:
-                        os.link(a, b)
-                    except OSError:
-                        shutil.copy2(a, b)
+                    link_or_copy(a, out / f"{e['id']}{suffix}")
             entries.append({**e, "condition": cond, "clean_set": str(args.src),
                             "clipped_share": round(clipped, 5)})
         tmp = out / "corpus.json.tmp"

@@ -64,7 +64,6 @@ import argparse
 import json
 import os
 import re
-import shutil
 import struct
 import subprocess
 import sys
@@ -73,7 +72,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from make_speech_corpus import targets_for, write_segs, write_targets  # noqa: E402
+from make_speech_corpus import link_or_copy, targets_for, write_segs, write_targets  # noqa: E402
 
 ALS_HEADER = 32
 ALS_RATE = 11025
@@ -378,13 +377,9 @@ def write_subset(src: Path, dst: Path, entries: list) -> None:
     dst.mkdir(parents=True, exist_ok=True)
     for e in entries:
         for suffix in (".wav", ".segs", ".lab", ".npz", ".fap"):
-            a, b = src / f"{e['id']}{suffix}", dst / f"{e['id']}{suffix}"
+            a = src / f"{e['id']}{suffix}"
             if a.exists():
-                b.unlink(missing_ok=True)
-                try:
-                    os.link(a, b)
-                except OSError:
-                    shutil.copy2(a, b)
+                link_or_copy(a, dst / f"{e['id']}{suffix}")
     (dst / "corpus.json").write_text(json.dumps(entries, indent=1))
 
 

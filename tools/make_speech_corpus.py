@@ -73,7 +73,9 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import random
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -618,6 +620,16 @@ def make_video_targets(out: Path, n: int, jobs: int) -> None:
     print(f"video targets: {len(done)} of {len(pick)} utterances, {frames} frames")
 
 
+def link_or_copy(src: Path, dst: Path) -> None:
+    """``dst`` as a hard link to ``src`` (a copy across devices); an existing ``dst`` is
+    unlinked first, so a linked file of another corpus is never written through."""
+    dst.unlink(missing_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def reuse_festival(src: Path, out: Path, sentences, split, first_stretch: float) -> list:
     """``--reuse-festival SRC``: the Festival utterances of corpus SRC in corpus ``out`` (module
     doc); returns their index entries. SRC's files are linked, never written."""
@@ -639,12 +651,7 @@ def reuse_festival(src: Path, out: Path, sentences, split, first_stretch: float)
         if sp in ("test", "val") and e["stretch"] != first_stretch:
             continue                  # held-out sentences: the first stretch only
         for suffix in (".wav", ".segs"):
-            dst = out / f"{e['id']}{suffix}"
-            dst.unlink(missing_ok=True)
-            try:
-                os.link(src / f"{e['id']}{suffix}", dst)
-            except OSError:
-                shutil.copy2(src / f"{e['id']}{suffix}", dst)
+            link_or_copy(src / f"{e['id']}{suffix}", out / f"{e['id']}{suffix}")
         info = sf.info(str(out / f"{e['id']}.wav"))
         tg = targets_for(read_segs(out / f"{e['id']}.segs"), info.frames, info.samplerate)
         write_targets(out / e["id"], tg)
