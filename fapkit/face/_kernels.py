@@ -4,10 +4,11 @@ kept in front of the dental arches). Everything else in deform.py is numpy."""
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .._jit import F8_1, F8_2, I4_1, I8_1, kernel
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, I8_1, F8_1, F8_2, F8_1)
 def blend_rotate(v, idx, w, M, pivot):
     """In place: ``v[i] += w[k] * (M @ (v[i] - pivot))`` for ``i = idx[k]``.
 
@@ -26,7 +27,7 @@ def blend_rotate(v, idx, w, M, pivot):
         v[i, 2] += wk * (M[2, 0] * x + M[2, 1] * y + M[2, 2] * z)
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, I8_1, F8_1, F8_2, F8_1, "f8", "f8", "f8")
 def keep_in_front(v, idx, margin, arches, pivot, theta, glide, arch_end):
     """In place: each vertex ``v[idx[k]]`` that lies within a dental arch's reach and less than
     ``margin[k]`` in front of its front surface moves forward (+z) to that margin.
@@ -65,3 +66,18 @@ def keep_in_front(v, idx, margin, arches, pivot, theta, glide, arch_end):
                 v[i, 2] += c * push
             else:
                 v[i, 2] += push
+
+
+@kernel(I4_1, I4_1, F8_1, F8_1, F8_1)
+def csr_matvec(indptr, indices, data, x, y):
+    """``y = A @ x`` for a CSR matrix ``A``: each row's products summed in the order of its
+    entries, starting from 0, as scipy's ``csr_matvec`` does (and, with the column indices of
+    each row increasing, its ``csc_matvec``): the same float64 numbers.
+    indptr int32 (R + 1,), indices int32 (nnz,), data float64 (nnz,), x float64 (C,),
+    y float64 (R,) output.
+    """
+    for i in range(y.shape[0]):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[indices[k]]
+        y[i] = s

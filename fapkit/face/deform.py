@@ -62,11 +62,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from .. import spec
 from ..errors import FaceModelError
-from ._kernels import blend_rotate, keep_in_front
+from ._kernels import blend_rotate, csr_matvec, keep_in_front
+
+# scipy.sparse is imported where a rig is built or a matrix is asked for, not at import: a head
+# loaded from its arrays deforms with the CSR arrays alone (_Csr), and scipy's import is a
+# tenth of a short render's time.
 
 # Radii of influence per feature-point group, in units of ES0 (the face's eye separation), so a
 # bigger face gets proportionally bigger regions. Chosen by looking at the generic head.
@@ -219,9 +222,9 @@ class Rig:
         kw = {}
         for name in cls._SPARSE:
             if f"{prefix}{name}_data" in arrays:
-                kw[name] = sp.csr_matrix((arrays[f"{prefix}{name}_data"], arrays[f"{prefix}{name}_indices"],
-                                          arrays[f"{prefix}{name}_indptr"]),
-                                         shape=tuple(arrays[f"{prefix}{name}_shape"]))
+                kw[name] = _Csr(arrays[f"{prefix}{name}_data"], arrays[f"{prefix}{name}_indices"],
+                                arrays[f"{prefix}{name}_indptr"],
+                                tuple(int(k) for k in arrays[f"{prefix}{name}_shape"]))
         for name in cls._ARRAYS:
             if prefix + name in arrays or name not in cls._OPTIONAL:
                 kw[name] = np.asarray(arrays[prefix + name])
@@ -242,6 +245,61 @@ class Rig:
         return cls(**kw)
 
 
+class _Csr:
+    """A CSR matrix as its arrays (``data``, ``indices``, ``indptr``, ``shape``) as a rig's file
+    holds them: enough for the per-frame path, which needs no scipy. Anything else asked of it
+    (``tocsc``, indexing, ``@``, ``sum`` ...) is asked of scipy's ``csr_matrix`` of the same
+    arrays, made on first use."""
+
+    __slots__ = ("data", "indices", "indptr", "shape", "_matrix")
+
+    def __init__(self, data, indices, indptr, shape):
+        self.data, self.indices, self.indptr, self.shape = data, indices, indptr, shape
+        self._matrix = None
+
+    def tocsr(self):
+        if self._matrix is None:
+            import scipy.sparse as sp
+            self._matrix = sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape)
+        return self._matrix
+
+    def __getattr__(self, name):
+        return getattr(self.tocsr(), name)
+
+    def __getitem__(self, key):
+        return self.tocsr()[key]
+
+    def __matmul__(self, other):
+        return self.tocsr() @ other
+
+    def __rmatmul__(self, other):
+        return other @ self.tocsr()
+
+
+def _csr_arrays(m):
+    """(indptr, indices, data) of a CSR matrix (``_Csr`` or scipy's) with each row's column
+    indices increasing, contiguous, for ``_kernels.csr_matvec``."""
+    if not isinstance(m, _Csr):
+        m = m.tocsr()
+    indptr, indices = np.ascontiguousarray(m.indptr), np.ascontiguousarray(m.indices)
+    step = np.diff(indices.astype(np.int64))
+    ends = indptr[1:-1].astype(np.int64) - 1      # the last entry of each row but the last
+    step[ends[(ends >= 0) & (ends < len(step))]] = 1
+    if np.any(step <= 0):
+        m = m.tocsr().sorted_indices()
+        indptr, indices = np.ascontiguousarray(m.indptr), np.ascontiguousarray(m.indices)
+    return indptr, indices, np.ascontiguousarray(m.data, np.float64)
+
+
+def _matvec(arrays, x):
+    """``A @ x`` float64 for ``A`` as ``_csr_arrays``: the same numbers as scipy's CSR and
+    (indices sorted) CSC products, whose sums run in the same order."""
+    indptr, indices, data = arrays
+    y = np.empty(len(indptr) - 1, np.float64)
+    csr_matvec(indptr, indices, data, np.ascontiguousarray(x, np.float64), y)
+    return y
+
+
 # ------------------------------------------------------------------------------ building
 def edge_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     """Symmetric sparse graph of mesh edges weighted by length (V, V)."""
@@ -250,6 +308,7 @@ def edge_graph(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
     e = np.unique(np.sort(e, axis=1), axis=0)
     length = np.linalg.norm(vertices[e[:, 0]] - vertices[e[:, 1]], axis=1)
     length = np.maximum(length, 1e-9)
+    import scipy.sparse as sp
     n = len(vertices)
     g = sp.coo_matrix((length, (e[:, 0], e[:, 1])), shape=(n, n))
     return (g + g.T).tocsr()
@@ -449,6 +508,7 @@ def _control_weights(inp: _RigInput, rigid) -> tuple:
     rows = np.concatenate(rows) if rows else np.zeros(0, np.int64)
     cols = np.concatenate(cols) if cols else np.zeros(0, np.int64)
     vals = np.concatenate(vals) if vals else np.zeros(0)
+    import scipy.sparse as sp
     N = sp.csr_matrix((vals, (rows, cols)), shape=(n, len(controls) + 1))
     # the anchor column takes the rest, so rows sum to one exactly (dropped tiny weights included)
     rest = 1.0 - np.asarray(N.sum(axis=1)).ravel()
@@ -612,6 +672,7 @@ def _translation_basis(inp: _RigInput, N, controls, eye_idx, eye_centre, jaw_idx
     for tag, names in _EYEBALL_FAPS.items():
         if tag not in eye_idx:
             unsupported += list(names[:2])
+    import scipy.sparse as sp
     return sp.csr_matrix((np.concatenate(basis_vals), (np.concatenate(basis_rows), np.concatenate(basis_cols))),
                          shape=(3 * n, spec.NUM_FAPS))
 
@@ -681,6 +742,7 @@ def _contact(inp: _RigInput) -> tuple:
     lo = np.array([c[1][0][0] for c in contact], np.int64)
 
     def spread(which):
+        import scipy.sparse as sp
         r, c, v = [], [], []
         for p, pair in enumerate(contact):
             for vid, wt in pair[which]:
@@ -796,14 +858,22 @@ def _prepare(rig: Rig) -> dict:
         cache = {
             "eyes": {t: _index_or_slice(i) for t, i in rig.eye_idx.items()},
             "tongue": _index_or_slice(rig.tongue_idx),
-            # column-major: a matvec then costs the non-zeros only, not the 3V rows
-            "basis": rig.basis.tocsc(),
+            # CSR products in compiled loops (the sums of scipy's, in its order: the same numbers)
+            "basis": _csr_arrays(rig.basis),
         }
+        if rig.contact_spread_up is not None:
+            cache["spread_up"] = _csr_arrays(rig.contact_spread_up)
+            cache["spread_lo"] = _csr_arrays(rig.contact_spread_lo)
         if len(rig.corner_ids):
             # the corner FAPs' fields (6 moves 2.4 left, 7 moves 2.5 right), per model unit of
             # their corner's own motion: what pushes crossing corners back apart
-            cols = cache["basis"][:, [spec.fap("stretch_l_cornerlip").index, spec.fap("stretch_r_cornerlip").index]]
-            cols = cols.toarray().reshape(rig.basis.shape[0] // 3, 3, 2)
+            indptr, indices, data = cache["basis"]
+            row = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+            cols = np.zeros((len(indptr) - 1, 2))
+            for k, name in enumerate(("stretch_l_cornerlip", "stretch_r_cornerlip")):
+                at = indices == spec.fap(name).index
+                cols[row[at], k] = data[at]
+            cols = cols.reshape(rig.basis.shape[0] // 3, 3, 2)
             l_id, r_id = rig.corner_ids
             cache["corner_push"] = (cols[:, :, 0] / cols[l_id, 0, 0], cols[:, :, 1] / -cols[r_id, 0, 1])
         rig._fast = cache
@@ -814,7 +884,7 @@ def deform(rig: Rig, neutral: np.ndarray, a: np.ndarray, contact: bool = True) -
     """Vertex positions float64 (V, 3) for low-level FAP values ``a`` float64 (68,) (FAPU/AU)."""
     fast = _prepare(rig)
     n = len(neutral)
-    v = (fast["basis"] @ a).reshape(n, 3)
+    v = _matvec(fast["basis"], a).reshape(n, 3)
     v += neutral
     au = spec.AU_RADIANS
     # tongue roll (47): the sides turn up about the tongue's long axis (before the jaw carries it)
@@ -848,7 +918,7 @@ def deform(rig: Rig, neutral: np.ndarray, a: np.ndarray, contact: bool = True) -
         o = v[rig.contact_lo, 1] - v[rig.contact_up, 1]
         if o.max() > 0:
             o = np.maximum(o, 0.0) * 0.5
-            v[:, 1] += rig.contact_spread_up @ o - rig.contact_spread_lo @ o
+            v[:, 1] += _matvec(fast["spread_up"], o) - _matvec(fast["spread_lo"], o)
     if contact and len(rig.guard_idx):
         _keep_in_front_of_teeth(rig, v, theta, glide)
     if contact and len(rig.corner_ids):

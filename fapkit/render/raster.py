@@ -26,7 +26,8 @@ Conventions
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from .._jit import F4_2, F4_3, F8_1, F8_2, I4_2, I8_1, PLANE, U1_3, kernel
 
 #: Nearest depth (model units in front of the camera) a vertex may have; triangles with a
 #: vertex nearer than this are dropped rather than clipped (a head is never that close).
@@ -41,7 +42,7 @@ SUBPIXEL = 1 << SUBPIXEL_BITS
 MAX_COORD = float(1 << 21)
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, F8_2, F8_1, "f8", "f8", "f8", "f8", F8_2, F8_1)
 def project(vertices, R, t, fx, fy, cx, cy, screen, inv_depth):
     """Model points -> pixel coordinates and inverse depth (eq. 6).
 
@@ -69,7 +70,7 @@ def project(vertices, R, t, fx, fy, cx, cy, screen, inv_depth):
             inv_depth[i] = 1.0 / d
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, I4_2, F8_2, F4_2)
 def vertex_normals(vertices, faces, R, normals):
     """Area-weighted vertex normals, rotated into camera coordinates.
 
@@ -113,7 +114,7 @@ def vertex_normals(vertices, faces, R, normals):
             normals[i, 2] = 0.0
 
 
-@njit(cache=True, nogil=True)
+@kernel(F4_2, F4_2, F8_1, "f8", "f8", F4_2)
 def shade_vertices(normals, colors, light, ambient, diffuse, out):
     """Gouraud lighting at the vertices: ``out = colour * (ambient + diffuse * max(0, n . l))``.
 
@@ -135,14 +136,14 @@ def shade_vertices(normals, colors, light, ambient, diffuse, out):
         out[i, 2] = colors[i, 2] * s
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _edge_owns(a, b):
     # Tie-break for pixels exactly on an edge with gradient (a, b): of two triangles sharing an
     # edge the gradients are opposite, so exactly one of them owns the edge's pixels.
     return a > 0 or (a == 0 and b > 0)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
                  flags, row0, row1, color_buf, zbuf, image):
     cull = (flags & 1) != 0
@@ -367,7 +368,7 @@ def _raster_band(screen, inv_depth, faces, colors, uvs, texture, normals, light,
                 e2 += sa2
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, F8_1, I4_2, F4_2, F4_2, U1_3, F4_2, F8_1, "f8", "f8", "i8", F4_3, F4_2, U1_3)
 def rasterize(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
               flags, color_buf, zbuf, image):
     """Draw triangles into a colour buffer with a z-buffer, on one thread.
@@ -397,7 +398,8 @@ def rasterize(screen, inv_depth, faces, colors, uvs, texture, normals, light, am
                  flags, 0, zbuf.shape[0], color_buf, zbuf, image)
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, F8_1, I4_2, F4_2, F4_2, U1_3, F4_2, F8_1, "f8", "f8", "i8", "i8", "i8", F4_3, F4_2,
+        U1_3)
 def rasterize_rows(screen, inv_depth, faces, colors, uvs, texture, normals, light, ambient, diffuse,
                    flags, row0, row1, color_buf, zbuf, image):
     """``rasterize`` restricted to image rows ``row0 <= v < row1`` (a horizontal band).
@@ -410,7 +412,7 @@ def rasterize_rows(screen, inv_depth, faces, colors, uvs, texture, normals, ligh
                  flags, max(row0, 0), min(row1, zbuf.shape[0]), color_buf, zbuf, image)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _to_byte(x):
     # x in any range -> uint8 of clip(x, 0, 1) * 255, rounded
     if x <= 0.0:
@@ -420,7 +422,7 @@ def _to_byte(x):
     return np.uint8(x * 255.0 + 0.5)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _resolve_opaque(color_buf, zbuf, background, box, out):
     # The common case (no supersampling, solid background), kept branch-light.
     br, bg, bb = _to_byte(background[0]), _to_byte(background[1]), _to_byte(background[2])
@@ -438,12 +440,12 @@ def _resolve_opaque(color_buf, zbuf, background, box, out):
                 out[j, i, 3] = np.uint8(255)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _clip_add(acc, x):
     return acc + min(max(x, 0.0), 1.0)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _resolve_2x2_row(color_buf, zbuf, background, box, j, out, clear):
     # Output row j of a supersampling-2 resolve over a solid background (the renderer's
     # default), with the four samples written out: the same sums in the same order as the
@@ -510,13 +512,13 @@ def _resolve_2x2_row(color_buf, zbuf, background, box, j, out, clear):
             out[j, i, 3] = np.uint8(255)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _resolve_opaque_2x2(color_buf, zbuf, background, box, out):
     for j in range(out.shape[0]):
         _resolve_2x2_row(color_buf, zbuf, background, box, j, out, False)
 
 
-@njit(cache=True, nogil=True)
+@kernel(F4_3, F4_2, "i8", F8_1, "b1", I8_1, U1_3)
 def resolve(color_buf, zbuf, factor, background, opaque, box, out):
     """Colour buffer -> 8-bit image, averaging ``factor`` x ``factor`` blocks.
 
@@ -586,7 +588,7 @@ def resolve(color_buf, zbuf, factor, background, opaque, box, out):
                 out[j, i, 3] = np.uint8(a * 255.0 + 0.5)
 
 
-@njit(cache=True, nogil=True)
+@kernel(F8_2, F8_1, "f8", F8_1, "f8", F4_3, F4_2)
 def draw_discs(screen, inv_depth, radius, color, depth_tolerance, color_buf, zbuf):
     """Filled discs (markers) at projected points, hidden where a surface lies in front.
 
@@ -631,14 +633,14 @@ def draw_discs(screen, inv_depth, radius, color, depth_tolerance, color_buf, zbu
                         zbuf[y, x] = q
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _luma(r, g, b):
     # Y' = 16 + 219 E_Y of one 8-bit pixel, rounded (rgb_to_yuv420).
     ey = 0.299 * float(r) + 0.587 * float(g) + 0.114 * float(b)
     return np.uint8(16.0 + (219.0 / 255.0) * ey + 0.5)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _chroma_pair(rgb, j, i):
     # Luma-free colour differences of pixels (j, 2i) and (j, 2i + 1), times 255, summed:
     # E_Cb = (B - E_Y) / 1.772, E_Cr = (R - E_Y) / 1.402.
@@ -654,20 +656,20 @@ def _chroma_pair(rgb, j, i):
     return su, sv
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _chroma_row(rgb, j, cu, cv):
     # Column-pair chroma sums (_chroma_pair) of row j.
     for i in range(cu.shape[0]):
         cu[i], cv[i] = _chroma_pair(rgb, j, i)
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _chroma_byte(s):
     # Cb or Cr = 128 + 224 E_C of a 2 x 2 block from its 1, 3, 3, 1 weighted sum (16 pixels' worth).
     return np.uint8(min(max(128.0 + (224.0 / 255.0 / 16.0) * s + 0.5, 0.0), 255.0))
 
 
-@njit(cache=True, nogil=True)
+@kernel(U1_3, PLANE, PLANE, PLANE)
 def rgb_to_yuv420(rgb, y_plane, u_plane, v_plane):
     """8-bit RGB -> the planes of an H.264 yuv420p picture (ITU-R BT.601, limited range), so the
     encoder gets its own pixel format and converts nothing.
@@ -703,7 +705,7 @@ def rgb_to_yuv420(rgb, y_plane, u_plane, v_plane):
             v_plane[j, i] = _chroma_byte(cv[s0, i] + 3.0 * cv[s1, i] + 3.0 * cv[s2, i] + cv[s3, i])
 
 
-@njit(cache=True, nogil=True)
+@kernel()
 def _resolve_yuv_row(color_buf, zbuf, background, box, clear, out, y_plane, r, cu, cv, i0, i1,
                      p0, p1, y_bg, su_bg, sv_bg):
     # Output row r resolved (_resolve_2x2_row), then its luma and column-pair chroma sums while
@@ -753,7 +755,7 @@ def _resolve_yuv_row(color_buf, zbuf, background, box, clear, out, y_plane, r, c
     return False
 
 
-@njit(cache=True, nogil=True)
+@kernel(F4_3, F4_2, F8_1, I8_1, "b1", U1_3, PLANE, PLANE, PLANE)
 def resolve_yuv420(color_buf, zbuf, background, box, clear, out, y_plane, u_plane, v_plane):
     """``resolve`` (supersampling 2, solid background, RGB) and ``rgb_to_yuv420`` of its image
     in one pass over the rows: the same bytes in ``out`` and in the planes as the two calls,

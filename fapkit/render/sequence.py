@@ -129,8 +129,6 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     -------
     the output path
     """
-    from tqdm import tqdm
-
     from .._jit import needs_compiling
     from . import raster
 
@@ -168,8 +166,13 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     # starts its clock at the first frame. (The deformation's one small loop compiles in about
     # a second, and only for a stream that turns the jaw or the head: not worth a word.)
     compiling = progress and needs_compiling(raster)
-    with writer, tqdm(total=len(rows), disable=not progress, unit="frame",
-                      desc="render: compiling (first run only)" if compiling else "render") as bar:
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(rows), unit="frame",
+                   desc="render: compiling (first run only)" if compiling else "render")
+    else:
+        bar = _NoBar()       # tqdm's import is a few per cent of a short render's time
+    with writer, bar:
         last_row, image = -1, None
         # One image array for the whole run, drawn into in place; RGB when the output has no
         # alpha and the background is solid, so the writer has nothing to flatten.
@@ -204,3 +207,22 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                 bar.reset()
             bar.update(1)
     return out_path
+
+
+class _NoBar:
+    """What render_sequence asks of a tqdm bar, doing nothing (``progress=False``)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def set_description(self, *a, **kw):
+        pass
+
+    def reset(self, *a, **kw):
+        pass
+
+    def update(self, *a, **kw):
+        pass
