@@ -18,7 +18,8 @@ head model is not available), with deformation and rasterization timed apart:
   revision side by side: ``render_sequence`` with the time per stage (read, deform, draw,
   resolve, composite = flattening RGBA for the encoder or converting to its pixel format,
   encode, other) in frames from a warm
-  start, and the command itself, start-up included, as a multiple of real time. The baseline
+  start, and the command itself, start-up included, as a multiple of real time (and whether
+  the kernels ran ahead of time, from fapkit._aot, or through numba's JIT). The baseline
   tree is a ``git archive`` copy in a temporary folder; both run in turn, ``--repeats`` times,
   best run counts. The MP4s of both trees are compared (byte-identical, or the largest and
   mean difference of the decoded frames; the encoder can turn a 1-level change of its input
@@ -468,8 +469,12 @@ T["composite"] = T.pop("flatten", 0.0) + T.pop("convert", 0.0)
 T["other"] = frames - sum(v for k, v in T.items() if k != "read")
 seq = fapkit.read.__wrapped__(fap) if hasattr(fapkit.read, "__wrapped__") else None
 n = sequence.output_frame_count(seq)
+from fapkit import _jit
+aot = getattr(_jit, "aot_module", lambda: (None, "a tree without fapkit._aot"))()
 print(json.dumps({"frames": n, "seconds": n / seq.fps, "total": frames, "process": total,
-                  "stages": T}))
+                  "stages": T, "imported": [m for m in ("numba", "scipy", "tqdm") if m in sys.modules],
+                  "kernels": "ahead of time (fapkit._aot)" if aot[0] is not None else
+                             "numba JIT (" + aot[1].split(" (")[0] + ")"}))
 """
 
 FRAME_PROBE = r"""
@@ -653,6 +658,10 @@ def pipeline(args):
                   f"{a['wall'] / b['wall']:6.2f} {'':>6} | {a['cpu'] / b['cpu']:6.2f}")
             print(f"{'':>8} {'MP4':>17} | " + ("byte-identical" if same else
                                             f"decoded frames differ: max {worst}, mean {mean:.4f} levels"))
+    for name in trees:
+        r = rows[(args.sizes[0], name)]
+        print(f"{name}: kernels {r.get('kernels', 'numba JIT')}; imported "
+              f"{', '.join(r.get('imported', [])) or 'none'} of numba, scipy, tqdm")
     for (size, view), (n, worst, mean, count, total) in rgb.items():
         print(f"RGB frames before encoding, {size} {view}: {n} frames, max |old - new| {worst}, "
               f"mean {mean:.2e} levels, {count} of {total} channel values differ")
