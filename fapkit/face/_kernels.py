@@ -1,6 +1,7 @@
-"""The per-frame loops of FAP deformation that numpy runs slowly, compiled with numba: a weighted
-rotation of a set of vertices (jaw, head) and the teeth guard of the contact step (lips and cheeks
-kept in front of the dental arches). Everything else in deform.py is numpy."""
+"""The per-frame loops of FAP deformation that numpy runs slowly, compiled (ahead of time at
+install, else by numba's JIT: ``fapkit/_jit.py``): a weighted rotation of a set of vertices (jaw,
+head), the teeth guard of the contact step (lips and cheeks kept in front of the dental arches)
+and the rig's sparse products. Everything else in deform.py is numpy."""
 from __future__ import annotations
 
 import numpy as np

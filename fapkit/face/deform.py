@@ -264,6 +264,8 @@ class _Csr:
         return self._matrix
 
     def __getattr__(self, name):
+        if name.startswith("_"):    # a slot not set yet (unpickling, copying), or a dunder
+            raise AttributeError(name)
         return getattr(self.tocsr(), name)
 
     def __getitem__(self, key):

@@ -7,8 +7,8 @@ from .views import VIEWS
 
 
 def __getattr__(name):
-    # The renderer loads numba and the compiled loops, the sequence renderer also the head
-    # model and tqdm: each on first use.
+    # The renderer loads the compiled loops, the sequence renderer also the head model: each on
+    # first use.
     if name == "Renderer":
         from .renderer import Renderer
         return Renderer

@@ -1,5 +1,7 @@
-"""The rasterizer's compiled inner loops (numba), and nothing else (the last of them turns its
-frames into the video encoder's own pixel format).
+"""The rasterizer's compiled inner loops, and nothing else (the last of them turns its frames
+into the video encoder's own pixel format). Compiled ahead of time at install with the argument
+types their decorators name (the renderer's), or by numba's JIT for any other call and in a tree
+without the build (``fapkit/_jit.py``).
 
 Everything per pixel or per triangle that Python cannot run fast lives here (DESIGN.md, "one hot
 loop, one place"); ``renderer.py`` prepares arrays with numpy and calls these functions.

@@ -161,10 +161,10 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
     expressions = _held_fields(sent[:, spec.fap("expression").index], seq.expression)
     writer = open_writer(out_path, renderer.width, renderer.height, fps_out, audio=source,
                          background=background if background is not None else (1.0, 1.0, 1.0))
-    # The first run compiles the rasterizer (numba, about 10 s, cached after): a rate measured
-    # over that pause would promise an ETA of many minutes, so the bar says what is going on and
-    # starts its clock at the first frame. (The deformation's one small loop compiles in about
-    # a second, and only for a stream that turns the jaw or the head: not worth a word.)
+    # A first run without the ahead-of-time build compiles the rasterizer (numba's JIT, about
+    # 10 s, cached after): a rate measured over that pause would promise an ETA of many minutes,
+    # so the bar says what is going on and starts its clock at the first frame. (The
+    # deformation's small loops compile in about a second: not worth a word.)
     compiling = progress and needs_compiling(raster)
     if progress:
         from tqdm import tqdm
