@@ -10,7 +10,6 @@ Needs numba and numpy only: the kernel modules are loaded without their packages
 """
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import os
@@ -88,7 +87,7 @@ def build(output_dir: str | os.PathLike, output_file: str | None = None, verbose
     cc.target_cpu = "host" if flags else ""
     sources = {}
     for name, mod in mods.items():
-        sources[name] = hashlib.sha256(Path(mod.__file__).read_bytes()).hexdigest()
+        sources[name] = jit.source_digest(mod.__file__)
         for attr, k in jit.kernels(mod).items():
             if k.signature:
                 cc.export(jit.aot_symbol(name, attr), k.signature)(k.py_func)

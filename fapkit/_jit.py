@@ -23,10 +23,10 @@ progress bar says so instead of showing an estimate made from that pause.
 from __future__ import annotations
 
 import functools
-import hashlib
 import json
 import os
 import sys
+import zlib
 
 #: The modules whose signed kernels the install compiles ahead of time (``setup.py``).
 AOT_MODULES = ("fapkit.render.raster", "fapkit.face._kernels")
@@ -120,9 +120,12 @@ def _cpu_flags():
     return None
 
 
-def _source_digest(path) -> str:
+def source_digest(path) -> str:
+    """What the build records of a kernel module's source: its size and CRC-32 (an edit shows;
+    zlib, unlike hashlib's OpenSSL, costs nothing to import)."""
     with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
+        data = f.read()
+    return f"{len(data)}:{zlib.crc32(data):08x}"
 
 
 def aot_module():
@@ -192,7 +195,7 @@ class Kernel:
             mod, _ = aot_module()
             if mod is not None:
                 path = sys.modules[self.py_func.__module__].__file__
-                if mod._fapkit_sources.get(self.py_func.__module__) == _source_digest(path):
+                if mod._fapkit_sources.get(self.py_func.__module__) == source_digest(path):
                     self._aot = getattr(mod, aot_symbol(self.py_func.__module__, self.__name__),
                                         None)
         return self._aot

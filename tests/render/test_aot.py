@@ -181,7 +181,7 @@ def test_other_types_go_to_the_jit_with_its_answer():
 @needs_build
 def test_an_edited_source_is_not_served_by_the_build(monkeypatch):
     mod, _ = _jit.aot_module()
-    monkeypatch.setitem(mod._fapkit_sources, raster.__name__, "0" * 64)
+    monkeypatch.setitem(mod._fapkit_sources, raster.__name__, "0:00000000")
     fresh = _jit.Kernel(raster.project.py_func, raster.project.signature)
     assert fresh.aot is None
     out = np.empty((2, 2)), np.empty(2)
