@@ -2,15 +2,15 @@
 JIT otherwise; and whether numba still has to compile (the first run's long pause).
 
 A loop is a plain Python function decorated with ``@kernel(*argtypes)`` (numba's type of each
-argument, e.g. ``@kernel("f8[:, ::1]", "i8")``). The install builds the functions of ``AOT_MODULES`` that have a
-signature into one extension module, ``fapkit._aot`` (``setup.py``, numba's ahead-of-time
-compiler): a call whose arguments are of exactly those types runs that code, and the process
-never imports numba, whose start-up (its import, its typing tables, loading each function from
-its cache: about 0.6 s) is most of a short render's. Any other call, a kernel without a signature
-(a helper that the callers' machine code contains), or a tree without a fresh build (no
-compiler at install, a source edited since, another CPU) goes to ``numba.njit(cache=True,
-nogil=True)`` of the same function, as before: the same source either way, and the same pixels
-(tests/test_aot.py).
+argument, e.g. ``@kernel("f8[:, ::1]", "i8")``). The install builds the functions of
+``AOT_MODULES`` that have argument types into one extension module, ``fapkit._aot``
+(``setup.py``, numba's ahead-of-time compiler ``pycc``): a call whose arguments are of exactly
+those types runs that code, and the process never imports numba, whose start-up (its import,
+its typing tables, loading each function from its cache: about 0.6 s) was most of a short
+render's. Any other call, a kernel without types (a helper, which its callers' machine code
+contains), or a tree without a fresh build (no compiler at install, a source edited since,
+another CPU) goes to ``numba.njit(cache=True, nogil=True)`` of the same function, as before:
+the same source either way, and the same pixels (tests/render/test_aot.py).
 
 The JIT's machine code is cached on disk: numba writes it to ``__pycache__`` beside the source,
 or, when that folder is not writable (an install owned by another user, a read-only file
@@ -48,8 +48,8 @@ _DTYPES = {"f8": "float64", "f4": "float32", "i8": "int64", "i4": "int32", "u1":
 def parse_signature(signature: str):
     """``"void(f8[:, ::1], f8, ...)"`` -> one entry per argument: ``(dtype, ndim, contiguous)``
     for an array (contiguous: C order, ``::1`` last; else any strides), or the set of Python and
-    numpy scalar types that numba would type as the scalar. Only what the guard can check exactly is
-    accepted (numba's own parser reads the string at build time)."""
+    numpy scalar types that numba would type as the scalar. Only what the guard can check
+    exactly is accepted (numba's own parser reads the string at build time)."""
     import numpy as np
     head, sep, rest = signature.partition("(")
     if head.strip() != "void" or not sep or not rest.endswith(")"):
