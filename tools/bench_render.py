@@ -471,10 +471,15 @@ seq = fapkit.read.__wrapped__(fap) if hasattr(fapkit.read, "__wrapped__") else N
 n = sequence.output_frame_count(seq)
 from fapkit import _jit
 aot = getattr(_jit, "aot_module", lambda: (None, "a tree without fapkit._aot"))()
+if getattr(getattr(raster.rasterize, "__wrapped__", None), "aot", None) is not None:
+    kernels = "ahead of time (fapkit._aot)"
+elif aot[0] is not None:
+    kernels = "numba JIT (fapkit._aot is stale: rebuild with python -m fapkit._aot_build)"
+else:
+    kernels = "numba JIT (" + aot[1].split(" (")[0] + ")"
+imported = [m for m in ("numba", "scipy", "tqdm") if m in sys.modules]
 print(json.dumps({"frames": n, "seconds": n / seq.fps, "total": frames, "process": total,
-                  "stages": T, "imported": [m for m in ("numba", "scipy", "tqdm") if m in sys.modules],
-                  "kernels": "ahead of time (fapkit._aot)" if aot[0] is not None else
-                             "numba JIT (" + aot[1].split(" (")[0] + ")"}))
+                  "stages": T, "imported": imported, "kernels": kernels}))
 """
 
 FRAME_PROBE = r"""
@@ -660,8 +665,8 @@ def pipeline(args):
                                             f"decoded frames differ: max {worst}, mean {mean:.4f} levels"))
     for name in trees:
         r = rows[(args.sizes[0], name)]
-        print(f"{name}: kernels {r.get('kernels', 'numba JIT')}; imported "
-              f"{', '.join(r.get('imported', [])) or 'none'} of numba, scipy, tqdm")
+        print(f"{name}: kernels {r.get('kernels', 'numba JIT')}; of numba, scipy and tqdm the "
+              f"render imported {', '.join(r.get('imported', [])) or 'none'}")
     for (size, view), (n, worst, mean, count, total) in rgb.items():
         print(f"RGB frames before encoding, {size} {view}: {n} frames, max |old - new| {worst}, "
               f"mean {mean:.2e} levels, {count} of {total} channel values differ")
