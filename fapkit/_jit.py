@@ -18,7 +18,8 @@ system), to the user's cache folder (``$NUMBA_CACHE_DIR`` when set, else
 ``$XDG_CACHE_HOME/numba``, by default ``~/.cache/numba``). Only the very first run compiles; a
 progress bar says so instead of showing an estimate made from that pause.
 
-``FAPKIT_AOT=0`` in the environment turns the ahead-of-time code off (everything JIT).
+``FAPKIT_AOT=0`` in the environment turns the ahead-of-time code off (everything JIT), and so
+does numba's ``NUMBA_DISABLE_JIT=1`` (everything Python, for a debugger).
 """
 from __future__ import annotations
 
@@ -139,6 +140,8 @@ def aot_module():
 def _load_aot():
     if os.environ.get("FAPKIT_AOT", "1") == "0":
         return None, "FAPKIT_AOT=0"
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return None, "NUMBA_DISABLE_JIT is set: the kernels run as Python"
     try:
         import importlib
         mod = importlib.import_module(AOT_EXTENSION)
