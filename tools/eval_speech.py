@@ -64,7 +64,9 @@ with the entry's transcript (skipped with a note while that module cannot be imp
   viseme, lip contact on) at the frame nearest the centre of every p, b, m phone, counted closed
   when within 20 % of neutral on the scale neutral gap -> the clip's 95th percentile gap (a clip
   whose 95th percentile gap is under 1 model unit never opens: its /p b m/ are left out of the
-  share and counted apart, since "closed" would hold for every frame);
+  share and counted apart, since "closed" would hold for every frame); and its other side,
+  "lips closed at other phones": the same test at the centre of every other speech phone
+  (not /p b m f v/, not a pause), the closures a method makes where there is none;
 * viseme accuracy: the held viseme_select1 against the reference viseme per frame (all frames,
   and speech frames), "-" for a method that sends no FAP 1.
 
@@ -329,6 +331,9 @@ NEAR_NEUTRAL = 0.05         # open_jaw below this share of the clip's peak = nea
 CLOSED_SHARE = 0.20         # gap within this share of neutral -> P95 = closed
 MIN_OPEN_GAP = 1.0          # model units; a clip whose P95 gap is below this never opens
 BILABIALS = ("p", "b", "m")
+#: Phones left out of "lips closed elsewhere": the bilabials, /f v/ (the lower lip at the upper
+#: teeth narrows the inner-lip gap too) and pauses.
+NOT_OTHER = BILABIALS + ("f", "v", "sil", "pau", "h#")
 FPS = 30.0
 
 
@@ -561,6 +566,12 @@ def clip_scores(clip: dict, seq, gap: LipGap) -> dict:
             s["bilabial_closed"] = int(sum((g[i] - gap.neutral) <= CLOSED_SHARE * scale
                                            for i in idx))
             s["bilabial_gaps"] = [float(g[i]) for i in idx]
+            # the other side of /p b m/: lips closed where they should not be
+            others = [int(np.argmin(np.abs(clip["times"] - 0.5 * (a + b))))
+                      for a, b, p in clip["phones"] if p not in NOT_OTHER]
+            s["other_n"] = len(others)
+            s["other_closed"] = int(sum((g[i] - gap.neutral) <= CLOSED_SHARE * scale
+                                        for i in others))
     return s
 
 
@@ -575,10 +586,10 @@ def set_scores(scores: list) -> dict:
         jaw = np.concatenate([c["jaw"] for c in scores if "jaw" in c])
         ref = np.concatenate([c["ref"] for c in scores if "ref" in c])
         out["r_pooled"] = float(np.corrcoef(jaw, ref)[0, 1]) if jaw.std() > 0 else float("nan")
-    for k in ("pause", "speech", "bilabial", "vis_speech"):
+    for k in ("pause", "speech", "bilabial", "other", "vis_speech"):
         n = tot(f"{k}_n")
         got = tot({"pause": "pause_quiet", "speech": "speech_open", "bilabial": "bilabial_closed",
-                   "vis_speech": "vis_speech_ok"}[k])
+                   "other": "other_closed", "vis_speech": "vis_speech_ok"}[k])
         out[k] = (got, n)
     if any("vis_ok" in c for c in scores):
         out["vis_all"] = (tot("vis_ok"), sum(c["frames"] for c in scores if "jaw" in c))
@@ -615,8 +626,8 @@ def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path, plot
           f"inner-lip gap {gap.neutral:.2f} model units\n")
     print("| set | method | clips | frames | open_jaw r (mean of clips) | r (pooled frames) | "
           "pause frames near neutral | speech frames open | /p b m/ closed | median /p b m/ gap "
-          "| viseme acc. (all) | viseme acc. (speech) |")
-    print("|" + "---|" * 12)
+          "| lips closed at other phones | viseme acc. (all) | viseme acc. (speech) |")
+    print("|" + "---|" * 13)
     results, per_clip = {}, {}
     for name, clips in sets.items():
         for label, method, w in runs:
@@ -645,7 +656,7 @@ def real_main(set_specs, methods, weights, plot_dir, plot_clips, json_path, plot
                   f"{_share(m['bilabial'])}"
                   + (f" [+{m['bilabial_never_open']} in clips that never open]"
                      if m["bilabial_never_open"] else "")
-                  + f" | {_f(m['bilabial_gap_median'], '.2f')} | "
+                  + f" | {_f(m['bilabial_gap_median'], '.2f')} | {_share(m['other'])} | "
                   f"{_share(m['vis_all']) if 'vis_all' in m else '-'} | "
                   f"{_share(m['vis_speech']) if m['vis_speech'][1] and 'vis_all' in m else '-'} |")
     headline(results, [r[0] for r in runs])
@@ -660,8 +671,8 @@ def headline(results: dict, labels: list) -> None:
     """Mean of the set means per method (module doc)."""
     print("\nHeadline: mean of set means over the sets given (sets where the measure exists)\n")
     print("| method | sets | open_jaw r | pause frames near neutral | speech frames open | "
-          "/p b m/ closed | viseme acc. (speech) |")
-    print("|---|---|---|---|---|---|---|")
+          "/p b m/ closed | lips closed at other phones | viseme acc. (speech) |")
+    print("|---|---|---|---|---|---|---|---|")
     for lab in labels:
         ms = [m for (s, l2), m in results.items() if l2 == lab]
         if not ms:
@@ -676,6 +687,7 @@ def headline(results: dict, labels: list) -> None:
                if "vis_all" in m and m["vis_speech"][1]]
         print(f"| {lab} | {len(ms)} | {_f(float(np.mean(rs))) if rs else '-'} ({len(rs)} sets) | "
               f"{mean_share('pause')} | {mean_share('speech')} | {mean_share('bilabial')} | "
+              f"{mean_share('other')} | "
               + (f"{100 * np.mean(vis):.1f} % ({len(vis)} sets)" if vis else "-") + " |")
 
 

@@ -44,6 +44,19 @@ SETTINGS = {
     "align": {"beam": 1e-80, "wbeam": 1e-60, "pbeam": 1e-80},   # wide: fewer rejections
 }
 
+#: Bilabials in the phone loop: every n-gram of pocketsphinx's phone LM whose history holds M, B
+#: or P is made this much likelier (log10 added to its probability), so a path through a
+#: bilabial costs less. The loop hears a real /m/ as /n/, /b/ as /v/ or /dh/ (at the reference
+#: /p b m/ centres of Drascula train, 898: m 220, b 139, n 138, p 77, sil 71, v 46, th 38 ...),
+#: and a closure missed is what users see first. Measured (tools/eval_speech.py measures; auto;
+#: /p b m/ closed, open_jaw r, pauses, non-bilabial phones with the lips closed), Drascula
+#: train: none 59.8 % / 0.808 / 93.6 % / 13.7 %, 0.5: 69.9 % / 0.806 / 93.6 % / 17.2 %, **1.0: 78.7 %
+#: / 0.802 / 93.5 % / 22.1 %**; val: none 69.6 % / 0.842 / 95.6 % / 13.6 %, 1.0: 83.7 % / 0.831 /
+#: 94.5 % / 21.8 %. Raising instead the n-grams that *end* in a bilabial barely changes what the
+#: loop hears (val 70.7 % at 1.0, 2.0 and 3.0): the history is where the loop feels it.
+BILABIAL_BOOST = 1.0
+BILABIALS = ("M", "B", "P")
+
 #: An alignment whose acoustic score falls this far below the free phone loop's on the same
 #: audio, per 10 ms frame of aligned speech, does not fit it (logmath units, base 1.0001).
 #: Measured on 40 real_train clips (Drascula, tools/compare_phonetic.py era): the right
@@ -147,12 +160,18 @@ class Recogniser:
         if self._rec is None:
             m = _model_path()
             if self.method == "allphone":
-                self._rec = self._decoder(allphone=os.path.join(m, "en-us-phone.lm.bin"), lm=None,
-                                          dict=None, backtrace=False, bestpath=False,
-                                          **self.settings)
+                self._rec = self._phone_loop(BILABIAL_BOOST, **self.settings)
             else:
                 self._rec = self._decoder(**self.settings)
         return self._rec
+
+    def _phone_loop(self, boost: float, **settings):
+        """A phone-loop decoder on pocketsphinx's phone LM, bilabials boosted (``BILABIAL_BOOST``)."""
+        lm = os.path.join(_model_path(), "en-us-phone.lm.bin")
+        if boost:
+            lm = _boosted_lm_file(lm, boost)
+        return self._decoder(allphone=lm, lm=None, dict=None, backtrace=False, bestpath=False,
+                             **settings)
 
     @property
     def aligner(self):
@@ -306,6 +325,58 @@ class Recogniser:
         d.process_raw(pcm.tobytes(), full_utt=True)
         d.end_utt()
         return self._score(d)
+
+
+_LM_DIR = None
+_LM_FILES = {}
+
+
+def _boosted_lm_file(source: str, boost: float) -> str:
+    """The boosted phone LM as a file (pocketsphinx reads models from files), written once per
+    process into a temporary folder that is removed at exit; every file's fresh decoder
+    (``Recogniser.reset``) then only reads it (~25 ms)."""
+    global _LM_DIR
+    key = (source, float(boost))
+    if key not in _LM_FILES:
+        import tempfile
+        if _LM_DIR is None:
+            _LM_DIR = tempfile.TemporaryDirectory(prefix="fapkit-lm-")
+        path = os.path.join(_LM_DIR.name, f"phone-{len(_LM_FILES)}.arpa")
+        boosted_phone_lm(source, path, boost)
+        _LM_FILES[key] = path
+    return _LM_FILES[key]
+
+
+def boosted_phone_lm(source: str, path: str, boost: float, phones=BILABIALS) -> None:
+    """Write the phone LM ``source`` (any format pocketsphinx reads) to ``path`` as ARPA text with
+    every n-gram whose history (the words before the last) holds one of ``phones`` made
+    ``boost`` (log10) likelier (``BILABIAL_BOOST``). Back-off weights are kept: the model is no
+    longer normalised, which the decoder does not need (the phone loop only compares paths;
+    ~10 ms, 0.4 MB)."""
+    from pocketsphinx import Config, LogMath, NGramModel
+    plain = path + ".plain"
+    # the model reads through the LogMath and Config it was made with: keep both alive until
+    # it is written (a temporary LogMath is freed early and the file gets garbage numbers)
+    config, logmath = Config(), LogMath()
+    NGramModel(config, logmath, source).write(plain, NGramModel.str_to_type("arpa"))
+    targets = set(phones)
+    order = 0
+    with open(plain, encoding="ascii") as f, open(path, "w", encoding="ascii") as out:
+        for line in f:
+            if line.startswith("\\") and line.rstrip().endswith("-grams:"):
+                order = int(line[1])
+            elif order and "\t" in line:
+                # "log10 p<TAB>w1<TAB>...<TAB>wN[<TAB>back-off]", as pocketsphinx writes it
+                fields = line.rstrip("\n").split("\t")
+                p = float(fields[0])
+                if not -100.0 <= p <= 0.0:
+                    raise FapkitError(f"{source}: pocketsphinx wrote the phone LM with a "
+                                      f"probability of 10^{p:g}; expected log10 in [-99, 0]")
+                if len(fields) > order and targets.intersection(fields[1:order]):
+                    fields[0] = f"{p + boost:.4f}"
+                    line = "\t".join(fields) + "\n"
+            out.write(line)
+    os.remove(plain)
 
 
 def _alignment_phones(alignment) -> list:

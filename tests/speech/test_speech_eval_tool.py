@@ -105,6 +105,7 @@ def test_clip_scores_counts_quiet_pauses_and_closed_bilabials():
     s = ev.clip_scores(_clip(ref, phones, silent), _seq(est, vis=np.where(silent, 0, 1)), _Gap())
     assert (s["pause_quiet"], s["pause_n"]) == (5, 6)
     assert (s["bilabial_closed"], s["bilabial_n"]) == (1, 1)
+    assert (s["other_closed"], s["other_n"]) == (0, 2)      # the two 'aa' stay open
     assert s["vis_ok"] == 30 and s["vis_speech_ok"] == s["vis_speech_n"] == 24
     assert s["r"] > 0.9
     est[13] = 150                      # half open at the /m/ centre
@@ -112,6 +113,10 @@ def test_clip_scores_counts_quiet_pauses_and_closed_bilabials():
     assert s["bilabial_closed"] == 0 and "vis_ok" not in s
     m = ev.set_scores([s, s])
     assert m["clips"] == 2 and m["bilabial"] == (0, 2) and m["pause"] == (10, 12)
+    est[8] = 10                        # the first 'aa' (0.2-0.4 s, centre frame 9) ...
+    est[9] = 10                        # ... closed at its centre: a closure where there is none
+    s = ev.clip_scores(_clip(ref, phones, silent), _seq(est), _Gap())
+    assert (s["other_closed"], s["other_n"]) == (1, 2)
 
 
 def test_load_real_set_reads_labelled_and_turn_sets(tmp_path):

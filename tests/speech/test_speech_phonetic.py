@@ -315,3 +315,39 @@ def test_phone_names():
     assert phones.normalise_phone("AH1") == "ah"
     for filler in ("SIL", "+NSN+", "+SPN+", "+BREATH+", "<sil>", "[NOISE]"):
         assert phones.normalise_phone(filler) == "sil"
+
+
+def test_boosted_phone_lm_raises_the_ngrams_after_a_bilabial(tmp_path):
+    import os
+    from pocketsphinx import Config, LogMath, NGramModel
+    source = os.path.join(phones._model_path(), "en-us-phone.lm.bin")
+    plain, boosted = tmp_path / "plain.arpa", tmp_path / "boosted.arpa"
+    config, logmath = Config(), LogMath()      # kept alive while the model is written
+    NGramModel(config, logmath, source).write(str(plain), NGramModel.str_to_type("arpa"))
+    phones.boosted_phone_lm(source, str(boosted), 0.7)
+
+    def ngrams(path):
+        # pocketsphinx writes "log10 p<TAB>w1<TAB>...<TAB>wN[<TAB>back-off]"
+        out, order = {}, 0
+        for line in path.read_text().splitlines():
+            if line.startswith("\\") and line.endswith("-grams:"):
+                order = int(line[1])
+            elif order and "\t" in line:
+                f = line.split("\t")
+                out[tuple(f[1:1 + order])] = (float(f[0]), f[1 + order:])
+        return out
+
+    a, b = ngrams(plain), ngrams(boosted)
+    assert a.keys() == b.keys() and len(a) > 20000
+    raised = 0
+    for words, (p, backoff) in a.items():
+        q, backoff2 = b[words]
+        assert backoff2 == backoff                       # back-off weights untouched
+        if {"M", "B", "P"}.intersection(words[:-1]):      # a bilabial in the history
+            assert q == pytest.approx(p + 0.7, abs=1e-4)
+            raised += 1
+        else:
+            assert q == p
+    assert raised > 1000
+    assert not list(tmp_path.glob("*.plain"))          # its scratch copy is gone
+
