@@ -25,12 +25,12 @@ _METHODS = (
     "FAP 1; the mouth is neutral in pauses; audio under steady noise is cleaned before decoding. "
     "A whole-file method: frames come a stretch (up to 16 s) at a time; about 13x real time on "
     "one core including start-up for a 1-minute file (auto the same). "
-    "On real recordings without a transcript (auto): open_jaw r 0.69-0.93 per set (mean 0.82), "
-    "pause frames neutral 79-97 %, p/b/m closed 56-64 %; with --text: r 0.91-1.00, p/b/m closed "
-    "84-100 %. "
+    "On real recordings without a transcript (auto): open_jaw r 0.68-0.92 per set (mean 0.81), "
+    "pause frames neutral 80-99 %, p/b/m closed 68-81 %; with --text: r 0.91-1.00, p/b/m closed "
+    "87-100 %. "
     "network: the paper's small network on energy + LPC, streaming with 2 frames of latency, "
     "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only; on the same recordings r "
-    "0.64-0.86, pause frames neutral 81-98 %, p/b/m closed 46-56 % (tools/eval_speech.py, "
+    "0.64-0.84, pause frames neutral 84-98 %, p/b/m closed 49-67 % (tools/eval_speech.py, "
     "seven real sets, 2026-12-18).")
 
 
