@@ -337,9 +337,11 @@ def _boosted_lm_file(source: str, boost: float) -> str:
     (``Recogniser.reset``) then only reads it (~25 ms)."""
     global _LM_DIR
     key = (source, float(boost))
-    if key not in _LM_FILES:
+    if key not in _LM_FILES or not os.path.exists(_LM_FILES[key]):
+        # (again when the file has gone: a temporary-folder cleaner, or a forked copy of this
+        # process that removed the folder at its exit)
         import tempfile
-        if _LM_DIR is None:
+        if _LM_DIR is None or not os.path.isdir(_LM_DIR.name):
             _LM_DIR = tempfile.TemporaryDirectory(prefix="fapkit-lm-")
         path = os.path.join(_LM_DIR.name, f"phone-{len(_LM_FILES)}.arpa")
         boosted_phone_lm(source, path, boost)

@@ -351,3 +351,15 @@ def test_boosted_phone_lm_raises_the_ngrams_after_a_bilabial(tmp_path):
     assert raised > 1000
     assert not list(tmp_path.glob("*.plain"))          # its scratch copy is gone
 
+
+
+def test_the_boosted_lm_file_is_written_again_when_it_has_gone():
+    import os
+    import shutil
+    source = os.path.join(phones._model_path(), "en-us-phone.lm.bin")
+    path = phones._boosted_lm_file(source, 1.0)
+    assert phones._boosted_lm_file(source, 1.0) == path          # once per process ...
+    shutil.rmtree(os.path.dirname(path))                         # ... unless it was removed
+    again = phones._boosted_lm_file(source, 1.0)
+    assert os.path.exists(again)
+    assert phones.Recogniser("allphone").phones(np.zeros(16000, np.int16)) == [(0.0, 1.0, "sil")]
