@@ -27,6 +27,16 @@ from .vad import SpeechDetector
 _EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
           np.zeros((0, NUM_VISEME_FIELDS), np.int32))
 
+#: FAP 1 says PP (the lips pressed together on the head) wherever the viseme head gives PP at
+#: least this probability (weights with a viseme head; visemes.fap1_from_probabilities). The
+#: head hears /p b m/ at low probabilities: with the shipped default on Drascula train / val,
+#: /p b m/ closed (the tools/eval_speech.py measure) 63.9 / 65.2 % with the most probable
+#: viseme only, **0.15: 70.6 / 72.8 %**, 0.1: 83.4 / 85.9 %; lips closed at other phones 19.6 /
+#: 19.5 % -> 21.5 / 21.3 % -> 28.9 / 31.1 %; open_jaw unchanged (0.2 and above: no change).
+#: Rule: the lowest value whose step from the one before gains at least 1.5 points of /p b m/
+#: per point of closures elsewhere on both (0.15 -> 0.1: 1.7 and 1.3).
+PP_MIN_PROBABILITY = 0.15
+
 
 class SpeechToFap:
     """Streaming estimator: ``feed`` audio chunks, get ``FapFrame`` objects back.
@@ -104,6 +114,10 @@ class SpeechToFap:
         self._first = None                  # p of frame 0 (start padding of eq. 9)
         self._done = False
         self._source = "SpeechToFap"
+        #: The viseme head's probabilities (filtered by eq. 9 as the FAPs are), float (k, 15),
+        #: of the frames the last ``feed_arrays`` / ``flush_arrays`` returned; None without a
+        #: viseme head or with ``visemes=False``.
+        self.last_probabilities = None
         self._clips = audio.ClipCounter(self._source)
 
     @property
@@ -119,6 +133,7 @@ class SpeechToFap:
     def _run(self, samples16: np.ndarray, final: bool) -> tuple:
         """Advance the pipeline; returns (frame numbers (k,), FAPU (k, 5) int32, viseme (k, 4))."""
         net, past, future = self.net, self.net.past, self.net.future
+        self.last_probabilities = np.zeros((0, spec.NUM_VISEMES)) if self._use_head else None
         f = self.fx.feed(samples16)
         if self._vad is not None:
             # the detector sees every sample (it keeps its own blocks, the same boundaries)
@@ -171,13 +186,15 @@ class SpeechToFap:
         after = (self._out[out_upto - self._out0] if out_upto < self._n_net else self._out[-1])
         smooth = postprocess.lowpass(rows, before, after)
         k = len(OUTPUT_FAPS)
+        if self._use_head:
+            self.last_probabilities = smooth[:, k:]
         normalised = postprocess.halved_to_normalised(smooth[:, :k])
         values = postprocess.normalised_to_fapu(normalised)
         pause = self._out_pause[i0 - self._out0:out_upto - self._out0]
         if not self.visemes:
             vis_fields = np.zeros((len(values), NUM_VISEME_FIELDS), np.int32)
         elif self._use_head:
-            vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause)
+            vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause, PP_MIN_PROBABILITY)
         else:
             vis_fields = vis.fap1_from_mouth(normalised, pause)
         self._n_out = out_upto
@@ -277,8 +294,9 @@ def blends_network(method: str, text=None, weights=None) -> bool:
 
 
 def blend_network(fps: float):
-    """The network estimator ``auto`` blends in: default weights, 16 kHz, no FAP 1."""
-    return SpeechToFap(None, fps, False, audio.TARGET_RATE)
+    """The network estimator ``auto`` blends in: default weights, 16 kHz, with the viseme head
+    (its PP probability adds /p b m/ closures: ``phonetic.NETWORK_PP_PROBABILITY``)."""
+    return SpeechToFap(None, fps, True, audio.TARGET_RATE)
 
 
 def speech_to_fap(path_or_array, rate: int | None = None, *, method: str = "auto", text=None,

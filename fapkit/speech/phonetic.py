@@ -80,6 +80,15 @@ HORIZON_S = REACH_S + 0.05
 #: 5 closed frames 0.844 (not worth the latency).
 NETWORK_JAW_WEIGHT = 0.4
 CLOSED_JAW_SHARE = 0.02
+#: ``auto`` also closes the lips (against the jaw, as on a /p b m/: ``network_closure``) on the
+#: frames where the network's viseme head gives PP at least this probability: the recogniser
+#: and the viseme head miss different bilabials. open_jaw is not touched. Chosen on Drascula
+#: train / val (tools/eval_speech.py measures: /p b m/ closed, lips closed at other phones):
+#: off 78.8 / 84.8 %, 22.4 / 22.4 %; 0.3: 79.5 / 85.9 %, 22.4 / 22.5 %; **0.2: 82.6 / 89.1 %,
+#: 23.8 / 23.9 %**; 0.15: 85.1 / 90.2 %, 25.9 / 25.4 %; 0.1: 88.8 / 91.3 %, 30.8 / 31.3 %. Rule:
+#: the lowest value whose step from the one before gains at least 1.5 points of /p b m/ per
+#: point of closures elsewhere on both (0.2 -> 0.15: 1.2 and 0.7).
+NETWORK_PP_PROBABILITY = 0.2
 
 #: FAPs the estimator writes (besides FAP 1): the paper's five and the lip FAPs.
 MOUTH_FAPS = (3, 6, 7, 12, 13)
@@ -371,7 +380,9 @@ class PhoneticToFap:
         self.mask = output_mask(self.visemes)
         self.network = network
         self._net_jaw = np.zeros(0, np.float64)     # the network's open_jaw, frames _net0...
+        self._net_pp = np.zeros(0, np.float64)      # ... and its PP probability
         self._net0 = 0
+        self._pp_reach = int(np.ceil(PP_REACH_S * self.fps)) + 1    # frames
 
     def _feed_network(self, x, final: bool) -> None:
         if self.network is None:
@@ -382,19 +393,30 @@ class PhoneticToFap:
             part = self.network.flush_arrays() if final else self.network.feed_arrays(x)
         if len(part[0]):
             self._net_jaw = np.concatenate([self._net_jaw, part[1][:, _NET_JAW].astype(np.float64)])
+            probs = self.network.last_probabilities
+            pp = probs[:, _PP] if probs is not None else np.zeros(len(part[0]))
+            self._net_pp = np.concatenate([self._net_pp, pp])
 
-    def _network_jaw(self, k0: int, k1: int):
-        """The network's open_jaw for frames k0..k1-1 (its last frame repeated if it has
-        fewer: the two count blocks alike, so at most at the very end), dropping older ones."""
+    def _network_frames(self, k0: int, k1: int):
+        """(open_jaw of frames k0..k1-1, (times, PP probabilities, block length) of the frames
+        within ``PP_REACH_S`` that the network has given) for ``fap_frames``; the jaw's last frame
+        is repeated if the network has fewer (the two count blocks alike, so at most at the
+        very end). Frames no later frame needs are dropped."""
         if self.network is None:
-            return None
+            return None, None
         a = self._net_jaw[k0 - self._net0:k1 - self._net0]
         if len(a) < k1 - k0:
             last = a[-1] if len(a) else (self._net_jaw[-1] if len(self._net_jaw) else 0.0)
             a = np.concatenate([a, np.full(k1 - k0 - len(a), last)])
-        self._net_jaw = self._net_jaw[k1 - self._net0:]
-        self._net0 = k1
-        return a
+        j0 = max(self._net0, k0 - self._pp_reach)
+        j1 = min(self._net0 + len(self._net_pp), k1 + self._pp_reach)
+        pp = self._net_pp[j0 - self._net0:j1 - self._net0]
+        b = features.block_boundaries(j0, j0 + len(pp), self.fps, audio.TARGET_RATE)
+        pp_frames = (0.5 * (b[:-1] + b[1:]) / audio.TARGET_RATE, pp, 1.0 / self.fps)
+        drop = max(0, k1 - self._pp_reach - self._net0)
+        self._net_jaw, self._net_pp = self._net_jaw[drop:], self._net_pp[drop:]
+        self._net0 += drop
+        return a, pp_frames
 
     # ------------------------------------------------------------------ stretches
     def _decode(self, pcm: np.ndarray, offset: float, final: bool) -> None:
@@ -440,11 +462,15 @@ class PhoneticToFap:
         t = 0.5 * (b[:-1] + b[1:]) / audio.TARGET_RATE
         if not final:
             keep = t < horizon
+            if self.network is not None:
+                # a frame's lips need the network's PP of the frames around it
+                keep &= np.arange(k0, k1) < self._net0 + len(self._net_pp) - self._pp_reach
             t = t[keep]
             k1 = k0 + len(t)
             if k1 <= k0:
                 return _empty()
-        values, fap1 = fap_frames(self._segs, t, self.visemes, self._network_jaw(k0, k1))
+        jaw, pp = self._network_frames(k0, k1)
+        values, fap1 = fap_frames(self._segs, t, self.visemes, jaw, pp)
         self._n_out = k1
         # drop the segments out of reach of every later frame
         t_next = t[-1] if len(t) else 0.0
@@ -484,7 +510,7 @@ def output_mask(visemes: bool = True) -> np.ndarray:
     return m
 
 
-def fap_frames(segments, times, visemes: bool = True, network_jaw=None) -> tuple:
+def fap_frames(segments, times, visemes: bool = True, network_jaw=None, network_pp=None) -> tuple:
     """FAPs from phone segments at frame times (module doc, step 4).
 
     Parameters
@@ -498,6 +524,10 @@ def fap_frames(segments, times, visemes: bool = True, network_jaw=None) -> tuple
     network_jaw : ndarray, float (n,), optional
         The network's open_jaw (FAPU) at the same frames, blended in (``blend_jaw``) before
         the lips are placed against the jaw.
+    network_pp : (ndarray, ndarray, float), optional
+        Block centre times (s), the network's PP probability there and the block length (s),
+        covering ``times`` +- ``PP_REACH_S``: the lips also close where it is high
+        (``network_closure``).
 
     Returns
     -------
@@ -512,7 +542,8 @@ def fap_frames(segments, times, visemes: bool = True, network_jaw=None) -> tuple
     mouth = mouth_n * _MOUTH_SCALE
     if network_jaw is not None:
         mouth[:, 0] = blend_jaw(mouth[:, 0], network_jaw)
-    lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S)
+    closure = None if network_pp is None else network_closure(t, *network_pp)
+    lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S, closure=closure)
     vals = np.clip(np.concatenate([mouth, lips], axis=1), _LO, _HI)
     values = np.zeros((len(t), spec.NUM_FAPS), np.int32)
     values[:, _COLS] = np.rint(vals).astype(np.int32)
@@ -529,6 +560,24 @@ def blend_jaw(phonetic_jaw, network_jaw) -> np.ndarray:
     return np.where(closed, p, mixed)
 
 
+def network_closure(times, pp_times, pp, block_s: float) -> np.ndarray:
+    """The lip closure gate of ``auto`` from the network's PP probabilities, float (n,) in
+    [0, 1]: 1 over each block (``block_s`` long, centred at ``pp_times``) whose PP probability
+    reaches ``NETWORK_PP_PROBABILITY``, with the tails of a /p b m/ segment's gate
+    (``visemes.CLOSURE_TAU``) around it, cut to 0 beyond ``PP_REACH_S`` (so a frame's gate
+    depends on the blocks within that of it only, however the audio was chunked)."""
+    t = np.asarray(times, np.float64)
+    out = np.zeros(len(t))
+    pp_times = np.asarray(pp_times, np.float64)
+    on = pp_times[np.asarray(pp, np.float64) >= NETWORK_PP_PROBABILITY]
+    if len(on) == 0 or len(t) == 0:
+        return out
+    gap = np.abs(t[:, None] - on[None, :])
+    gate = np.exp(-np.maximum(0.0, gap - 0.5 * block_s) / vis.CLOSURE_TAU)
+    gate[gap > PP_REACH_S] = 0.0
+    return gate.max(axis=1)
+
+
 def segments_to_fap(segments, n_samples16: int, fps: float = 30.0, visemes: bool = True,
                     name: str = "phonetic") -> FapSequence:
     """A FapSequence from phone segments for audio of ``n_samples16`` samples at 16 kHz: one
@@ -543,6 +592,9 @@ def segments_to_fap(segments, n_samples16: int, fps: float = 30.0, visemes: bool
 _MOUTH_SCALE = normalization_scale()[[spec.fap(n).index for n in MOUTH_FAPS]]
 _COLS = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
 _NET_JAW = _network.OUTPUT_FAPS.index(spec.fap("open_jaw").number)   # column of SpeechToFap arrays
+_PP = vis.viseme_number("PP")                          # column of SpeechToFap.last_probabilities
+#: Reach (s) of a PP block's lip closure gate (``network_closure``; its tail is 0.4 % there).
+PP_REACH_S = 0.1
 _LO = np.array([spec.fap(n).typical_min for n in OUTPUT_FAPS], np.float64)
 _HI = np.array([spec.fap(n).typical_max for n in OUTPUT_FAPS], np.float64)
 

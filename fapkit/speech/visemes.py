@@ -274,7 +274,7 @@ def lip_target_matrix() -> np.ndarray:
 
 
 def lip_trajectories(segments, times, open_jaw, pause_closure: float = LIP_PAUSE_CLOSURE_S,
-                     reach: float | None = None) -> np.ndarray:
+                     reach: float | None = None, closure=None) -> np.ndarray:
     """Coarticulated lip FAPs (``LIP_FAPS``) from viseme segments, in FAPU.
 
     The same dominance blend and pause gate as ``viseme_trajectories`` over ``LIP_TARGETS``,
@@ -295,6 +295,10 @@ def lip_trajectories(segments, times, open_jaw, pause_closure: float = LIP_PAUSE
         jaw's, so a consonant next to a pause (the /f/ of a first "front") is shaped.
     reach : float, optional
         As for ``viseme_trajectories``.
+    closure : ndarray, float (n,) in [0, 1], optional
+        A further /p b m/ closure gate at the times, from another detector than the segments
+        (``phonetic.network_closure``); the lips close against the jaw by PP's factors where
+        it (or a /p b m/ segment) is 1.
 
     Returns
     -------
@@ -318,6 +322,10 @@ def lip_trajectories(segments, times, open_jaw, pause_closure: float = LIP_PAUSE
             if reach is not None:
                 c[dist > reach] = 0.0
             cu, cl = np.maximum(cu, ku * c), np.maximum(cl, kl * c)
+    if closure is not None:
+        ku, kl = JAW_COMPENSATION["PP"]
+        c = np.asarray(closure, np.float64)
+        cu, cl = np.maximum(cu, ku * c), np.maximum(cl, kl * c)
     jaw = np.maximum(np.asarray(open_jaw, np.float64), 0.0)
     out[:, upper] += (cu * jaw)[:, None]
     out[:, lower] += (cl * jaw)[:, None]
@@ -387,16 +395,21 @@ def fap1_from_mouth(normalised: np.ndarray, pause: np.ndarray | None = None) -> 
     return out
 
 
-def fap1_from_probabilities(prob: np.ndarray, pause: np.ndarray | None = None) -> np.ndarray:
+def fap1_from_probabilities(prob: np.ndarray, pause: np.ndarray | None = None,
+                            pp_min: float | None = None) -> np.ndarray:
     """FAP 1 fields from the viseme head's probabilities (network.viseme_probabilities).
 
     viseme_select1/2 are the two most probable visemes, viseme_blend = 63 * p1 / (p1 + p2)
-    (63 = only viseme_select1); pauses give ``sil``.
+    (63 = only viseme_select1); pauses give ``sil``. With ``pp_min``, a frame outside a pause
+    whose PP probability is at least that is PP alone (blend 63), most probable or not: the
+    head's PP is what presses the lips together, and the viseme head hears /p b m/ at
+    probabilities well under the vowels' (estimator.PP_MIN_PROBABILITY has the figures).
 
     Parameters
     ----------
     prob : ndarray, float (n, 15)
     pause : ndarray, bool (n,), optional
+    pp_min : float, optional
 
     Returns
     -------
@@ -411,6 +424,11 @@ def fap1_from_probabilities(prob: np.ndarray, pause: np.ndarray | None = None) -
     out[:, 0] = order[:, 0]          # column k is viseme number k
     out[:, 1] = order[:, 1]
     out[:, 2] = np.rint(blend_max * p1 / np.maximum(p1 + p2, 1e-12)).astype(np.int32)
+    if pp_min is not None:
+        pp = viseme_number("PP")
+        press = prob[:, pp] >= pp_min
+        out[press, 0] = pp
+        out[press, 2] = blend_max
     if pause is not None:
         p = np.asarray(pause, bool)
         out[p, 0] = _sil()

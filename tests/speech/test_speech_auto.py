@@ -140,3 +140,44 @@ def test_the_blended_network_does_not_repeat_the_audio_warnings():
         speech_to_fap(x, 16000)
     clipped = [w for w in got if "full scale" in str(w.message)]
     assert len(clipped) == 1
+
+
+def test_network_closure_is_one_over_a_pp_block_and_zero_beyond_its_reach():
+    block = 1 / 30
+    pp_t = np.arange(10) * block + block / 2
+    pp = np.zeros(10)
+    pp[4] = phonetic.NETWORK_PP_PROBABILITY                  # reaches the threshold
+    pp[8] = phonetic.NETWORK_PP_PROBABILITY - 1e-6           # does not
+    t = np.array([pp_t[4], pp_t[4] + block / 2, pp_t[4] + block / 2 + 0.015,
+                  pp_t[4] + phonetic.PP_REACH_S + 1e-6, pp_t[8]])
+    g = phonetic.network_closure(t, pp_t, pp, block)
+    assert g[0] == 1.0 and g[1] == 1.0                       # over the whole block
+    assert g[2] == pytest.approx(np.exp(-1.0))               # one CLOSURE_TAU past its edge
+    assert g[3] == 0.0 and g[4] == 0.0                       # beyond the reach; below it
+
+
+def test_network_pp_closes_the_lips_and_leaves_the_jaw():
+    from fapkit.speech import visemes
+    times = (np.arange(30) + 0.5) / 30
+    segs = [(0.0, 1.0, "aa")]
+    pp = np.zeros(30)
+    pp[15] = 0.9
+    plain, _ = phonetic.fap_frames(segs, times, False)
+    closed, _ = phonetic.fap_frames(segs, times, False, None, (times, pp, 1 / 30))
+    assert np.array_equal(closed[:, JAW], plain[:, JAW])
+    lower = spec.fap("raise_b_midlip").index                 # FAP 5: lower lip up
+    ku, kl = visemes.JAW_COMPENSATION["PP"]
+    assert closed[15, lower] - plain[15, lower] == pytest.approx(kl * plain[15, JAW], abs=1)
+    far = np.abs(times - times[15]) > phonetic.PP_REACH_S
+    assert np.array_equal(closed[far], plain[far])
+
+
+def test_the_pp_closure_does_not_depend_on_the_chunk_size(monkeypatch):
+    monkeypatch.setattr(phonetic, "NETWORK_PP_PROBABILITY", 0.02)    # closures wherever PP shows
+    x = _speechlike(5.0)
+    a = _run(x, blend_network(30.0), 777)
+    b = _run(x, blend_network(30.0), 16000 * 5)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    monkeypatch.setattr(phonetic, "NETWORK_PP_PROBABILITY", 2.0)     # never
+    c = _run(x, blend_network(30.0), 16000 * 5)
+    assert np.array_equal(a[1][:, JAW], c[1][:, JAW]) and not np.array_equal(a[1], c[1])

@@ -64,3 +64,16 @@ def test_targets_for_silent_frames_are_neutral():
     assert np.all(tg["fap"][tg["silent"]] == 0) and tg["silent"].sum() == 24
     old = corpus.targets_for(phones, 16000 * 13 // 10, pause_closure=0)
     assert np.abs(old["fap"][tg["silent"], 0]).max() > 0.05   # the first model's tails
+
+
+def test_fap1_from_probabilities_presses_the_lips_where_pp_is_likely_enough():
+    from fapkit.speech import visemes as V
+    pp, aa = V.viseme_number("PP"), V.viseme_number("aa")
+    prob = np.zeros((3, 15))
+    prob[:, aa] = 0.7
+    prob[:, pp] = [0.05, 0.2, 0.2]
+    out = V.fap1_from_probabilities(prob, np.array([False, False, True]), pp_min=0.15)
+    assert out[0, 0] == aa                                   # under pp_min: the most probable
+    assert out[1, 0] == pp and out[1, 2] == 63               # PP alone
+    assert out[2, 0] == V.viseme_number("sil")               # a pause stays a pause
+    assert np.array_equal(V.fap1_from_probabilities(prob), V.fap1_from_probabilities(prob, None, None))
