@@ -26,11 +26,11 @@ _METHODS = (
     "A whole-file method: frames come a stretch (up to 16 s) at a time; about 13x real time on "
     "one core including start-up for a 1-minute file (auto the same). "
     "On real recordings without a transcript (auto): open_jaw r 0.68-0.92 per set (mean 0.81), "
-    "pause frames neutral 80-99 %, p/b/m closed 68-81 %; with --text: r 0.91-1.00, p/b/m closed "
+    "pause frames neutral 80-99 %, p/b/m closed 68-85 %; with --text: r 0.91-1.00, p/b/m closed "
     "87-100 %. "
     "network: the paper's small network on energy + LPC, streaming with 2 frames of latency, "
     "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only; on the same recordings r "
-    "0.64-0.84, pause frames neutral 84-98 %, p/b/m closed 49-67 % (tools/eval_speech.py, "
+    "0.64-0.84, pause frames neutral 84-98 %, p/b/m closed 49-70 % (tools/eval_speech.py, "
     "seven real sets, 2026-12-18).")
 
 
