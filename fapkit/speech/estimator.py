@@ -288,7 +288,7 @@ def resolve_method(method: str, weights=None) -> str:
 
 def blends_network(method: str, text=None, weights=None) -> bool:
     """Whether ``method`` runs the network beside the phonetic estimator and blends its
-    open_jaw in (``phonetic.blend_jaw``): ``auto`` without a transcript (measured better on
+    frames into open_jaw (``phonetic.autojaw``): ``auto`` without a transcript (measured better on
     real speech than either alone; with a transcript the alignment alone is best)."""
     return method == "auto" and text is None and weights is None
 

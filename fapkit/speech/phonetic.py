@@ -35,7 +35,7 @@ import numpy as np
 from .. import spec
 from ..errors import AlignmentWarning, ArgumentError, AudioWarning, FapkitError, TranscriptError
 from ..stream import FapSequence, normalization_scale
-from . import audio, features, network as _network, phones as _phones, visemes as vis
+from . import audio, autojaw, features, network as _network, phones as _phones, visemes as vis
 from .denoise import NoiseSuppressor
 
 #: Phone recognition without a transcript (phones.Recogniser methods): "allphone" (the phone
@@ -70,16 +70,10 @@ REACH_S = 0.5
 #: Frames are emitted once the audio this far (s) after them is decoded (> REACH_S).
 HORIZON_S = REACH_S + 0.05
 
-#: ``auto`` without a transcript blends the network's open_jaw into the phonetic one: where the
-#: phonetic jaw is open, ``NETWORK_JAW_WEIGHT`` of the network's plus the rest of the phonetic;
-#: where it is closed (at most ``CLOSED_JAW_SHARE`` of open_jaw's typical maximum: pauses,
-#: /p b m/, the closure ramps) the phonetic jaw alone, so pauses and bilabials stay shut. The
-#: two err differently (a misheard phone vs. a smooth acoustic guess); chosen on Drascula
-#: val only (tools/eval_speech.py --set DIR --methods auto phonetic): open_jaw r 0.824 -> 0.842,
-#: pauses unchanged; network weight 0.5 gave 0.841, and keeping the phonetic jaw only in runs of
-#: 5 closed frames 0.844 (not worth the latency).
-NETWORK_JAW_WEIGHT = 0.4
-CLOSED_JAW_SHARE = 0.02
+#: ``auto`` without a transcript runs the network on the same audio: open_jaw is a linear
+#: combination of both methods' frames where the phonetic jaw is open (``autojaw``; pauses and
+#: /p b m/ keep the phonetic jaw), fitted on Drascula train: val open_jaw r 0.827 (the fixed
+#: 0.4 network + 0.6 phonetic blend it replaces) -> 0.840.
 #: ``auto`` also closes the lips (against the jaw, as on a /p b m/: ``network_closure``) on the
 #: frames where the network's viseme head gives PP at least this probability: the recogniser
 #: and the viseme head miss different bilabials. open_jaw is not touched. Chosen on Drascula
@@ -345,7 +339,7 @@ class PhoneticToFap:
         Longest stretch handed to pocketsphinx (s).
     network : SpeechToFap, optional
         The network estimator at 16 kHz, fed the same audio: its open_jaw is blended into the
-        phonetic one (``blend_jaw``; what ``auto`` does without a transcript).
+        phonetic one (``autojaw``; what ``auto`` does without a transcript).
     """
 
     def __init__(self, fps: float = 30.0, *, text=None, visemes: bool = True, recogniser=None,
@@ -379,7 +373,8 @@ class PhoneticToFap:
         self.collect = None            # a list: every segment is also kept there
         self.mask = output_mask(self.visemes)
         self.network = network
-        self._net_jaw = np.zeros(0, np.float64)     # the network's open_jaw, frames _net0...
+        self._net_vals = np.zeros((0, len(_network.OUTPUT_FAPS)))   # the network's FAPU,
+        self._net_vis = np.zeros(0, np.int64)       # viseme_select1, frames _net0 ...
         self._net_pp = np.zeros(0, np.float64)      # ... and its PP probability
         self._net0 = 0
         self._pp_reach = int(np.ceil(PP_REACH_S * self.fps)) + 1    # frames
@@ -392,31 +387,39 @@ class PhoneticToFap:
             warnings.simplefilter("ignore", AudioWarning)
             part = self.network.flush_arrays() if final else self.network.feed_arrays(x)
         if len(part[0]):
-            self._net_jaw = np.concatenate([self._net_jaw, part[1][:, _NET_JAW].astype(np.float64)])
+            self._net_vals = np.concatenate([self._net_vals, part[1].astype(np.float64)])
+            self._net_vis = np.concatenate([self._net_vis, part[2][:, 0].astype(np.int64)])
             probs = self.network.last_probabilities
             pp = probs[:, _PP] if probs is not None else np.zeros(len(part[0]))
             self._net_pp = np.concatenate([self._net_pp, pp])
 
     def _network_frames(self, k0: int, k1: int):
-        """(open_jaw of frames k0..k1-1, (times, PP probabilities, block length) of the frames
-        within ``PP_REACH_S`` that the network has given) for ``fap_frames``; the jaw's last frame
-        is repeated if the network has fewer (the two count blocks alike, so at most at the
-        very end). Frames no later frame needs are dropped."""
+        """((FAPU, viseme_select1) of frames k0..k1-1, (times, PP probabilities, block length)
+        of the frames within ``PP_REACH_S`` that the network has given) for ``fap_frames``; the
+        network's last frame is repeated if it has fewer (the two count blocks alike, so at most
+        at the very end). Frames no later frame needs are dropped."""
         if self.network is None:
             return None, None
-        a = self._net_jaw[k0 - self._net0:k1 - self._net0]
-        if len(a) < k1 - k0:
-            last = a[-1] if len(a) else (self._net_jaw[-1] if len(self._net_jaw) else 0.0)
-            a = np.concatenate([a, np.full(k1 - k0 - len(a), last)])
+        vals = self._net_vals[k0 - self._net0:k1 - self._net0]
+        vis1 = self._net_vis[k0 - self._net0:k1 - self._net0]
+        if len(vals) < k1 - k0:
+            if len(self._net_vals):
+                last_v, last_s = self._net_vals[-1], self._net_vis[-1]
+            else:
+                last_v, last_s = np.zeros(len(_network.OUTPUT_FAPS)), vis.viseme_number("sil")
+            pad = k1 - k0 - len(vals)
+            vals = np.concatenate([vals, np.tile(last_v, (pad, 1))])
+            vis1 = np.concatenate([vis1, np.full(pad, last_s, np.int64)])
         j0 = max(self._net0, k0 - self._pp_reach)
         j1 = min(self._net0 + len(self._net_pp), k1 + self._pp_reach)
         pp = self._net_pp[j0 - self._net0:j1 - self._net0]
         b = features.block_boundaries(j0, j0 + len(pp), self.fps, audio.TARGET_RATE)
         pp_frames = (0.5 * (b[:-1] + b[1:]) / audio.TARGET_RATE, pp, 1.0 / self.fps)
-        drop = max(0, k1 - self._pp_reach - self._net0)
-        self._net_jaw, self._net_pp = self._net_jaw[drop:], self._net_pp[drop:]
+        drop = max(0, min(k1 - self._pp_reach - self._net0, len(self._net_pp)))
+        self._net_vals, self._net_vis = self._net_vals[drop:], self._net_vis[drop:]
+        self._net_pp = self._net_pp[drop:]
         self._net0 += drop
-        return a, pp_frames
+        return (vals, vis1), pp_frames
 
     # ------------------------------------------------------------------ stretches
     def _decode(self, pcm: np.ndarray, offset: float, final: bool) -> None:
@@ -469,8 +472,8 @@ class PhoneticToFap:
             k1 = k0 + len(t)
             if k1 <= k0:
                 return _empty()
-        jaw, pp = self._network_frames(k0, k1)
-        values, fap1 = fap_frames(self._segs, t, self.visemes, jaw, pp)
+        net, pp = self._network_frames(k0, k1)
+        values, fap1 = fap_frames(self._segs, t, self.visemes, net, pp)
         self._n_out = k1
         # drop the segments out of reach of every later frame
         t_next = t[-1] if len(t) else 0.0
@@ -510,7 +513,7 @@ def output_mask(visemes: bool = True) -> np.ndarray:
     return m
 
 
-def fap_frames(segments, times, visemes: bool = True, network_jaw=None, network_pp=None) -> tuple:
+def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=None) -> tuple:
     """FAPs from phone segments at frame times (module doc, step 4).
 
     Parameters
@@ -521,9 +524,10 @@ def fap_frames(segments, times, visemes: bool = True, network_jaw=None, network_
     times : ndarray, float (n,), seconds
     visemes : bool
         Compute FAP 1 (else zeros).
-    network_jaw : ndarray, float (n,), optional
-        The network's open_jaw (FAPU) at the same frames, blended in (``blend_jaw``) before
-        the lips are placed against the jaw.
+    network : (ndarray, ndarray), optional
+        The network's frames at the same times: FAPU (n, 5) of FAPs 3, 6, 7, 12, 13 and FAP 1
+        viseme_select1 (n,). open_jaw is then ``auto``'s combination of both (``autojaw``),
+        and the lips are placed against that jaw.
     network_pp : (ndarray, ndarray, float), optional
         Block centre times (s), the network's PP probability there and the block length (s),
         covering ``times`` +- ``PP_REACH_S``: the lips also close where it is high
@@ -540,24 +544,22 @@ def fap_frames(segments, times, visemes: bool = True, network_jaw=None, network_
     segs = vis.phones_to_visemes(segments) if segments else []
     mouth_n, _ = vis.viseme_trajectories(segs, t, reach=REACH_S)
     mouth = mouth_n * _MOUTH_SCALE
-    if network_jaw is not None:
-        mouth[:, 0] = blend_jaw(mouth[:, 0], network_jaw)
+    fap1 = (vis.fap1_from_segments(segs, t, reach=REACH_S) if visemes or network is not None
+            else np.zeros((len(t), 4), np.int32))
+    if network is not None:
+        # the phonetic frame as it would be sent, then auto's jaw from both methods' frames
+        lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S)
+        sent = np.rint(np.clip(np.concatenate([mouth, lips], axis=1), _LO, _HI))
+        X = autojaw.features(sent, fap1[:, 0], network[0], network[1])
+        mouth[:, 0] = autojaw.combine(mouth[:, 0], X, autojaw.weights())
     closure = None if network_pp is None else network_closure(t, *network_pp)
     lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S, closure=closure)
     vals = np.clip(np.concatenate([mouth, lips], axis=1), _LO, _HI)
     values = np.zeros((len(t), spec.NUM_FAPS), np.int32)
     values[:, _COLS] = np.rint(vals).astype(np.int32)
-    fap1 = vis.fap1_from_segments(segs, t, reach=REACH_S) if visemes else np.zeros((len(t), 4), np.int32)
+    if not visemes:
+        fap1 = np.zeros((len(t), 4), np.int32)
     return values, fap1
-
-
-def blend_jaw(phonetic_jaw, network_jaw) -> np.ndarray:
-    """open_jaw (FAPU) of ``auto``: the network's blended in where the phonetic jaw is open
-    (``NETWORK_JAW_WEIGHT``, ``CLOSED_JAW_SHARE``)."""
-    p = np.asarray(phonetic_jaw, np.float64)
-    closed = p <= CLOSED_JAW_SHARE * spec.fap("open_jaw").typical_max
-    mixed = (1.0 - NETWORK_JAW_WEIGHT) * p + NETWORK_JAW_WEIGHT * np.asarray(network_jaw, np.float64)
-    return np.where(closed, p, mixed)
 
 
 def network_closure(times, pp_times, pp, block_s: float) -> np.ndarray:
@@ -591,7 +593,6 @@ def segments_to_fap(segments, n_samples16: int, fps: float = 30.0, visemes: bool
 
 _MOUTH_SCALE = normalization_scale()[[spec.fap(n).index for n in MOUTH_FAPS]]
 _COLS = np.array([spec.fap(n).index for n in OUTPUT_FAPS])
-_NET_JAW = _network.OUTPUT_FAPS.index(spec.fap("open_jaw").number)   # column of SpeechToFap arrays
 _PP = vis.viseme_number("PP")                          # column of SpeechToFap.last_probabilities
 #: Reach (s) of a PP block's lip closure gate (``network_closure``; its tail is 0.4 % there).
 PP_REACH_S = 0.1
@@ -673,7 +674,8 @@ def phonetic_to_fap(samples, rate, *, fps: float = 30.0, text=None, progress: bo
     recogniser : phones.Recogniser, optional
         Decoders to reuse across calls.
     network : SpeechToFap, optional
-        A fresh network estimator at 16 kHz whose open_jaw is blended in (``blend_jaw``).
+        A fresh network estimator at 16 kHz (``estimator.blend_network``) whose frames enter
+        open_jaw (``autojaw``) and whose PP closes the lips (``network_closure``).
 
     Returns
     -------

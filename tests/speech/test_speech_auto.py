@@ -1,6 +1,7 @@
-"""``auto`` without a transcript: the phonetic estimator with the network's open_jaw blended in
-(phonetic.blend_jaw) and steady noise subtracted before decoding (denoise.py). Known answers
-only; tools/eval_speech.py measures accuracy on real speech."""
+"""``auto`` without a transcript: the phonetic estimator with both methods' frames combined into
+open_jaw (autojaw), the network's PP closing the lips, and steady noise subtracted before
+decoding (denoise.py). Known answers only; tools/eval_speech.py measures accuracy on real
+speech."""
 import warnings
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 
 from fapkit import spec
 from fapkit.errors import AudioWarning
-from fapkit.speech import denoise, phones, phonetic
+from fapkit.speech import autojaw, denoise, phones, phonetic
 from fapkit.speech.estimator import blend_network, blends_network, speech_to_fap
 
 pytest.importorskip("pocketsphinx")
@@ -30,13 +31,31 @@ def _speechlike(seconds=3.0, rate=16000, seed=0):
     return (0.3 * y / np.abs(y).max()).astype(np.float32)
 
 
-def test_blend_keeps_the_closed_phonetic_jaw_and_mixes_the_open_one():
+def test_the_combination_keeps_the_closed_phonetic_jaw_and_fits_the_open_one():
     p = np.array([0.0, 0.01 * TOP, 0.02 * TOP, 0.3 * TOP, 0.5 * TOP])
-    n = np.array([0.4 * TOP, 0.4 * TOP, 0.4 * TOP, 0.1 * TOP, 0.5 * TOP])
-    out = phonetic.blend_jaw(p, n)
-    w = phonetic.NETWORK_JAW_WEIGHT
+    X = np.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.5, 1.0], [0.0, -1.0]])
+    w = np.array([100.0, 50.0])
+    out = autojaw.combine(p, X, w)
     assert np.array_equal(out[:3], p[:3])              # pauses and bilabials stay shut
-    assert np.allclose(out[3:], (1 - w) * p[3:] + w * n[3:])
+    assert out[3] == 100.0 and out[4] == 0.0            # X @ w, never below 0
+
+
+def test_autojaw_features_and_a_fit_with_a_known_answer():
+    rng = np.random.default_rng(0)
+    n = 400
+    ph = rng.uniform(0, 600, (n, len(phonetic.OUTPUT_FAPS)))
+    nv = rng.uniform(0, 600, (n, 5))
+    pv, nvis = rng.integers(0, 15, n), rng.integers(0, 15, n)
+    X = autojaw.features(ph, pv, nv, nvis)
+    assert X.shape == (n, autojaw.n_features(len(phonetic.OUTPUT_FAPS), 5))
+    k = len(phonetic.OUTPUT_FAPS) + 5
+    assert np.array_equal(X[np.arange(n), k + pv], np.ones(n))          # the one-hots
+    assert np.all(X[:, k:k + 15].sum(axis=1) == 1) and np.all(X[:, -1] == 1)
+    w = rng.normal(size=X.shape[1])
+    # each one-hot block sums to the constant column, so only the predictions are unique
+    assert np.allclose(X @ autojaw.fit(X, X @ w, ridge=1e-9), X @ w, atol=1e-6)
+    shipped = autojaw.weights()
+    assert shipped.shape == (X.shape[1],) and np.all(np.isfinite(shipped))
 
 
 def test_auto_blends_only_without_a_transcript_or_weights():
@@ -46,22 +65,27 @@ def test_auto_blends_only_without_a_transcript_or_weights():
     assert not blends_network("phonetic") and not blends_network("network")
 
 
-def _run(x, network, step):
+def _run(x, network, step, fap1=False):
     est = phonetic.PhoneticToFap(recogniser=phones.Recogniser(), network=network)
     parts = [est.feed_arrays(x[i:i + step]) for i in range(0, len(x), step)]
     parts.append(est.flush_arrays())
-    return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    out = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+    return out + (np.concatenate([p[2] for p in parts]),) if fap1 else out
 
 
-def test_the_blend_is_the_phonetic_frames_with_the_networks_jaw_mixed_in():
+def test_auto_is_the_phonetic_frames_with_the_combined_jaw():
     x = _speechlike(4.0)
-    fr, pure = _run(x, None, 16000 * 5)
+    fr, pure, vis1 = _run(x, None, 16000 * 5, fap1=True)
     fr2, auto = _run(x, blend_network(30.0), 16000 * 5)
-    net = speech_to_fap(x, 16000, method="network", visemes=False).held()[:, JAW]
+    net = blend_network(30.0)
+    a, b = net.feed_arrays(x), net.flush_arrays()
+    nv, nvis = np.concatenate([a[1], b[1]])[:len(fr)], np.concatenate([a[2], b[2]])[:len(fr), 0]
     assert np.array_equal(fr, fr2) and np.array_equal(fr, np.arange(len(fr)))
-    # the jaw follows blend_jaw (the lips are placed against the blended jaw, so only the
+    # the jaw is autojaw.combine of both frames (the lips are placed against it, so only the
     # jaw is compared exactly, to the rounding of FAPU)
-    want = phonetic.blend_jaw(pure[:, JAW], net[:len(fr)])
+    cols = [spec.fap(k).index for k in phonetic.OUTPUT_FAPS]
+    X = autojaw.features(pure[:, cols], vis1[:, 0], nv, nvis)
+    want = autojaw.combine(pure[:, JAW], X, autojaw.weights())
     assert np.max(np.abs(auto[:, JAW] - want)) <= 1
     assert np.any(auto[:, JAW] != pure[:, JAW])
 
