@@ -162,7 +162,8 @@ def fapkit_worker(threads, out_dir):
 def model_normals(v, faces):
     from fapkit.render import raster
     n = np.empty((len(v), 3), np.float32)
-    raster.vertex_normals(np.ascontiguousarray(v), np.ascontiguousarray(faces, np.int32), np.eye(3), n)
+    raster.vertex_normals(np.ascontiguousarray(v), np.ascontiguousarray(faces, np.int32), np.eye(3), n,
+                          np.empty((len(v), 3)))
     return n
 
 

@@ -72,8 +72,8 @@ def project(vertices, R, t, fx, fy, cx, cy, screen, inv_depth):
             inv_depth[i] = 1.0 / d
 
 
-@kernel(F8_2, I4_2, F8_2, F4_2)
-def vertex_normals(vertices, faces, R, normals):
+@kernel(F8_2, I4_2, F8_2, F4_2, F8_2)
+def vertex_normals(vertices, faces, R, normals, acc):
     """Area-weighted vertex normals, rotated into camera coordinates.
 
     Parameters
@@ -82,9 +82,14 @@ def vertex_normals(vertices, faces, R, normals):
     faces : int32 (F, 3), counter-clockwise seen from outside
     R : float64 (3, 3), model-to-camera rotation (identity for model-space normals)
     normals : float32 (V, 3), output: unit normals in camera coordinates (0 for unused vertices)
+    acc : float64 (V, 3), scratch (overwritten): the sums of the face normals. The caller's,
+        so that a sequence reuses one array: a fresh one per frame is fresh memory pages for
+        the system to map and zero, which cost more than this loop's arithmetic.
     """
     nv = vertices.shape[0]
-    acc = np.zeros((nv, 3), np.float64)
+    if acc.shape[0] != nv or normals.shape[0] != nv:
+        raise ValueError("vertex_normals: normals and acc need one row per vertex")
+    acc[:] = 0.0
     for f in range(faces.shape[0]):
         a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
         e1x = vertices[b, 0] - vertices[a, 0]

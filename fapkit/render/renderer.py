@@ -106,6 +106,19 @@ class Renderer:
         self._pool = None
         self._empty_uv = np.zeros((1, 2), np.float32)
         self._empty_tex = np.full((1, 1, 3), 255, np.uint8)
+        self._per_vertex = None
+
+    def _vertex_buffers(self, nv):
+        """(screen, inv_depth, n_cam, acc) for ``nv`` vertices, kept from the last draw of a mesh
+        of that size: arrays of a few hundred kB made anew for each frame are fresh pages for
+        the system to map and zero each time (the C library hands such blocks back to it when
+        freed), which costs more per frame than filling them."""
+        bufs = self._per_vertex
+        if bufs is None or len(bufs[1]) != nv:
+            bufs = (np.empty((nv, 2), np.float64), np.empty(nv, np.float64),
+                    np.empty((nv, 3), np.float32), np.empty((nv, 3), np.float64))
+            self._per_vertex = bufs
+        return bufs
 
     # ------------------------------------------------------------------ camera
     def fit(self, vertices) -> Camera:
@@ -214,12 +227,10 @@ class Renderer:
         t = np.ascontiguousarray(cam.t, dtype=np.float64)
         fx, fy, cx, cy = self._sample_camera()
 
-        screen = np.empty((nv, 2), np.float64)
-        inv_depth = np.empty(nv, np.float64)
+        screen, inv_depth, n_cam, acc = self._vertex_buffers(nv)
         raster.project(v, R, t, fx, fy, cx, cy, screen, inv_depth)
-        n_cam = np.empty((nv, 3), np.float32)
         if normals is None:
-            raster.vertex_normals(v, f, R, n_cam)
+            raster.vertex_normals(v, f, R, n_cam, acc)
         else:
             n = np.asarray(normals, dtype=np.float64)
             if n.shape != (nv, 3):
