@@ -79,6 +79,24 @@ def _held_fields(sent, fields):
     return [None if s < 0 else fields[s] for s in sent]
 
 
+def _run_starts(held, sent, visemes, expressions) -> np.ndarray:
+    """For each row, the first row of its run of consecutive rows that show the same face:
+    int64 (n,). Rows show the same face when everything the deformation reads is equal (the
+    held values, which FAPs count as sent, the held viseme and expression fields), so a row
+    may be drawn once for its whole run (a pause in speech is many frames of one face)."""
+    n = len(held)
+    same = np.zeros(n, bool)
+    if n > 1:
+        same[1:] = (np.all(held[1:] == held[:-1], axis=1)
+                    & np.all((sent[1:] >= 0) == (sent[:-1] >= 0), axis=1))
+        for fields in (visemes, expressions):
+            for r in np.flatnonzero(same):
+                a, b = fields[r], fields[r - 1]
+                same[r] = (a is None) == (b is None) and (a is None or np.array_equal(a, b))
+    rows = np.arange(n)
+    return np.maximum.accumulate(np.where(same, 0, rows)) if n else rows
+
+
 def _marker_points(head, extra_points):
     """(tri_ids (m,), bary (m, 3)) or a dict with those keys and optional color/radius."""
     if extra_points is None:
@@ -172,6 +190,8 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
                    desc="render: compiling (first run only)" if compiling else "render")
     else:
         bar = _NoBar()       # tqdm's import is a few per cent of a short render's time
+    # Rows that show the face of the row before are not drawn again (the frame is held).
+    starts = _run_starts(held, sent, visemes, expressions)
     with writer, bar:
         last_row, image = -1, None
         # One image array for the whole run, drawn into in place; RGB when the output has no
@@ -181,7 +201,7 @@ def render_sequence(seq, out_path, head=None, size=(352, 288), view="front", fps
         # An H.264 writer takes the picture in its own pixel format, filled here (BT.601, as
         # the encoder's conversion), so that nothing converts or copies it again.
         planes = writer.planes() if rgb and isinstance(writer, Mp4Writer) else None
-        for row in rows:
+        for row in starts[rows]:
             if row != last_row:  # held frames are drawn once
                 vertices = head.deform(held[row], viseme=visemes[row], expression=expressions[row],
                                        mask=sent[row] >= 0)

@@ -72,6 +72,28 @@ def test_held_frames_are_drawn_once_and_values_are_held(tmp_path):
     np.testing.assert_array_equal(head.calls[2][1], [3, 4, 40, 0])   # held
 
 
+def test_rows_that_repeat_the_face_before_are_drawn_once(tmp_path):
+    head = FakeHead()
+    jaw = spec.fap("open_jaw").index
+    values = np.zeros((7, 68), int)
+    values[:, jaw] = [0, 0, 0, 200, 200, 200, 200]
+    mask = np.ones((7, 68), bool)
+    mask[:, 1] = False
+    mask[:5, jaw + 1] = False         # first sent (as 0) in row 5: the mask alone changes
+    viseme = np.zeros((7, 4), int)
+    viseme[4:] = [3, 4, 40, 0]        # from row 4 the viseme alone changes
+    seq = FapSequence(10, np.arange(7), mask, values, viseme=viseme)
+    render_sequence(seq, tmp_path / "f/", head=head, size=(16, 16), progress=False)
+    # rows 0-2 one face, 3 the opened jaw, 4 its viseme, 5 its mask, 6 = 5
+    assert len(head.calls) == 4
+    np.testing.assert_array_equal(head.calls[2][1], [3, 4, 40, 0])
+    files = sorted((tmp_path / "f").iterdir())
+    assert len(files) == 7
+    imgs = [np.asarray(Image.open(f)) for f in files]
+    assert all(np.array_equal(imgs[0], imgs[k]) for k in (1, 2))
+    assert not np.array_equal(imgs[2], imgs[3])
+
+
 def test_gif_frame_count(tmp_path):
     render_sequence(_seq(5), tmp_path / "a.gif", head=FakeHead(), size=(24, 20), progress=False)
     with Image.open(tmp_path / "a.gif") as im:
