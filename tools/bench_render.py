@@ -488,25 +488,34 @@ import sys
 import numpy as np
 fap, out, size, view, every, dest = sys.argv[1:7]
 every = int(every)
+from fapkit import _mp4
 from fapkit.cli.main import main
 from fapkit.render.renderer import Renderer
-kept = []
+# Frames are taken as the writer gets them (every ``every``-th written frame: the last image
+# drawn), not per draw: a tree may draw a frame once for several written ones.
+kept, last, written = [], [None], [0]
 draw = Renderer.draw
-def keep(self, *a, **kw):
-    image = draw(self, *a, **kw)
-    if keep.calls % every == 0:
-        kept.append(np.array(image[..., :3]))
-    keep.calls += 1
-    return image
-keep.calls = 0
-Renderer.draw = keep
+def keep_image(self, *a, **kw):
+    last[0] = draw(self, *a, **kw)
+    return last[0]
+Renderer.draw = keep_image
+def counted(write):
+    def wrapper(self, *a, **kw):
+        if written[0] % every == 0:
+            kept.append(np.array(last[0][..., :3]))
+        written[0] += 1
+        return write(self, *a, **kw)
+    return wrapper
+for name in ("write", "write_planes"):
+    if hasattr(_mp4.Mp4Writer, name):
+        setattr(_mp4.Mp4Writer, name, counted(getattr(_mp4.Mp4Writer, name)))
 main(["render", fap, "-o", out, "--size", size, "--view", view, "--quiet"])
 np.save(dest, np.stack(kept))
 """
 
 
 def frame_run(tree, fap, out, size, view, every, dest, cpu):
-    """Every ``every``-th RGB frame ``fapkit render`` hands the writer (before encoding)."""
+    """Every ``every``-th RGB frame ``fapkit render`` hands the MP4 writer (before encoding)."""
     subprocess.run(pinned([sys.executable, "-P", "-c", FRAME_PROBE, str(fap), str(out), size, view,
                            str(every), str(dest)], cpu),
                    env=tree_env(tree, cpu), check=True, capture_output=True, text=True)
