@@ -294,8 +294,8 @@ def blends_network(method: str, text=None, weights=None) -> bool:
 
 
 def blend_network(fps: float):
-    """The network estimator ``auto`` blends in: default weights, 16 kHz, with the viseme head
-    (its PP probability adds /p b m/ closures: ``phonetic.NETWORK_PP_PROBABILITY``)."""
+    """The network estimator whose frames ``auto`` combines: default weights, 16 kHz, with the
+    viseme head (its PP probability adds /p b m/ closures: ``phonetic.NETWORK_PP_PROBABILITY``)."""
     return SpeechToFap(None, fps, True, audio.TARGET_RATE)
 
 

@@ -70,10 +70,11 @@ REACH_S = 0.5
 #: Frames are emitted once the audio this far (s) after them is decoded (> REACH_S).
 HORIZON_S = REACH_S + 0.05
 
-#: ``auto`` without a transcript runs the network on the same audio: open_jaw is a linear
-#: combination of both methods' frames where the phonetic jaw is open (``autojaw``; pauses and
-#: /p b m/ keep the phonetic jaw), fitted on Drascula train: val open_jaw r 0.827 (the fixed
-#: 0.4 network + 0.6 phonetic blend it replaces) -> 0.840.
+# ``auto`` without a transcript runs the network on the same audio: open_jaw is a linear
+# combination of both methods' frames where the phonetic jaw is open (``autojaw``; pauses and
+# /p b m/ keep the phonetic jaw), fitted on Drascula train: val open_jaw r 0.827 (the fixed
+# 0.4 network + 0.6 phonetic blend it replaces) -> 0.840.
+
 #: ``auto`` also closes the lips (against the jaw, as on a /p b m/: ``network_closure``) on the
 #: frames where the network's viseme head gives PP at least this probability: the recogniser
 #: and the viseme head miss different bilabials. open_jaw is not touched. Chosen on Drascula
@@ -338,8 +339,9 @@ class PhoneticToFap:
     max_stretch_s : float
         Longest stretch handed to pocketsphinx (s).
     network : SpeechToFap, optional
-        The network estimator at 16 kHz, fed the same audio: its open_jaw is blended into the
-        phonetic one (``autojaw``; what ``auto`` does without a transcript).
+        The network estimator at 16 kHz (``estimator.blend_network``), fed the same audio: its
+        frames enter open_jaw (``autojaw``) and its PP closes the lips (``network_closure``):
+        what ``auto`` does without a transcript.
     """
 
     def __init__(self, fps: float = 30.0, *, text=None, visemes: bool = True, recogniser=None,
