@@ -17,13 +17,14 @@ PROGRESS_BYTES = 5_000_000
 # tools/compare_phonetic.py, tools/eval_speech.py, tools/bench_speech.py).
 _METHODS = (
     "auto (default): without a transcript, the phonetic method with the network run on the same "
-    "audio and its open_jaw blended in where the mouth is open (pauses and p/b/m keep the "
-    "phonetic jaw); with --text the phonetic alignment; with --weights the network. "
+    "audio: open_jaw combines both where the mouth is open (pauses and p/b/m keep the phonetic "
+    "jaw) and the lips also close where the network hears p/b/m; with --text the phonetic "
+    "alignment; with --weights the network. "
     "phonetic: pocketsphinx phone recognition (no transcript) or forced alignment of --text, "
     "then the viseme table and coarticulation -> FAPs 3, 6, 7, 12, 13, the lip FAPs (4, 5, 8-11, "
     "16, 17, 51, 52, 55-58: lips close on p b m, lower lip to the teeth on f v, rounding) and "
     "FAP 1; the mouth is neutral in pauses; audio under steady noise is cleaned before decoding. "
-    "A whole-file method: frames come a stretch (up to 16 s) at a time; about 13x real time on "
+    "A whole-file method: frames come a stretch (up to 16 s) at a time; about 12x real time on "
     "one core including start-up for a 1-minute file (auto the same). "
     "On real recordings without a transcript (auto): open_jaw r 0.69-0.92 per set (mean 0.82), "
     "pause frames neutral 79-99 %, p/b/m closed 65-80 %; with --text: r 0.91-1.00, p/b/m closed "
