@@ -85,13 +85,21 @@ def canonical_viseme_fields(fields: np.ndarray) -> np.ndarray:
     return weights_to_fields(w) if len(fields) else np.zeros((0, NUM_VISEME_FIELDS), np.int32)
 
 
+def target_table(items, faps_of) -> np.ndarray:
+    """Low-level FAP targets per item, float64 (len(items), 68), FAPU: row ``item.number`` of
+    ``faps_of(item.number)``'s (FAP number, value) pairs (spec.viseme_faps for the 15 pure
+    visemes, spec.expression_faps for the expressions)."""
+    items = list(items)
+    t = np.zeros((len(items), spec.NUM_FAPS))
+    for item in items:
+        for number, value in faps_of(item.number):
+            t[item.number, number - 1] = value
+    return t
+
+
 def _viseme_targets() -> np.ndarray:
     """Low-level FAPs of the 15 pure visemes, float64 (15, 68), FAPU (spec/viseme_faps.csv)."""
-    t = np.zeros((spec.NUM_VISEMES, spec.NUM_FAPS))
-    for v in spec.visemes():
-        for number, value in spec.viseme_faps(v.number):
-            t[v.number, number - 1] = value
-    return t
+    return target_table(spec.visemes(), spec.viseme_faps)
 
 
 def held_visemes(seq: FapSequence, before=None) -> tuple:

@@ -92,11 +92,7 @@ def held_values(seq: FapSequence) -> np.ndarray:
 
 
 def _expression_targets() -> np.ndarray:
-    t = np.zeros((spec.NUM_EXPRESSIONS, spec.NUM_FAPS))
-    for e in spec.expressions():
-        for number, value in spec.expression_faps(e.number):
-            t[e.number, number - 1] = value
-    return t
+    return _mouth.target_table(spec.expressions(), spec.expression_faps)
 
 
 def expression_fap_values(seq: FapSequence) -> np.ndarray:
