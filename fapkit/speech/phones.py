@@ -124,6 +124,7 @@ class Recogniser:
         self.settings = {**SETTINGS[method], **settings}
         self._rec = None
         self._ali = None
+        self._plain = None             # the phone loop without the bilabial bias (_loop_score)
         self._added = set()
         self._cmn0 = {}
         self.last_fit = None           # alignment score minus the phone loop's (per frame)
@@ -152,6 +153,9 @@ class Recogniser:
         if self.method == "allphone" and self._rec is not None:
             self._cmn0.pop(id(self._rec), None)
             self._rec = None
+        if self._plain is not None:
+            self._cmn0.pop(id(self._plain), None)
+            self._plain = None
         for d, cmn in self._cmn0.values():
             d.set_cmn(cmn)
 
@@ -312,15 +316,13 @@ class Recogniser:
         return float(sum(lm.log(max(sg.ascore, 1e-300)) for sg in d.seg()))
 
     def _loop_score(self, pcm) -> float:
-        """Acoustic score of the free phone loop: what the audio best fits."""
-        if self.method == "allphone":
-            d = self.recogniser
-        else:
-            if getattr(self, "_loop", None) is None:
-                m = _model_path()
-                self._loop = self._decoder(allphone=os.path.join(m, "en-us-phone.lm.bin"), lm=None,
-                                           backtrace=False, bestpath=False, **SETTINGS["allphone"])
-            d = self._loop
+        """Acoustic score of the free phone loop: what the audio best fits. The loop without
+        the bilabial bias, as ``MISFIT`` was measured with, whichever loop recognises (on 107
+        real clips with their transcripts the biased loop moved the fit by -0.9 per frame
+        (median), at most 2.8, and no decision: the check should not follow that tuning)."""
+        if self._plain is None:
+            self._plain = self._phone_loop(0.0, **SETTINGS["allphone"])
+        d = self._plain
         d.start_utt()
         d.process_raw(pcm.tobytes(), full_utt=True)
         d.end_utt()
