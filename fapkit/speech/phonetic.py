@@ -35,7 +35,7 @@ import numpy as np
 from .. import spec
 from ..errors import AlignmentWarning, ArgumentError, AudioWarning, FapkitError, TranscriptError
 from ..stream import FapSequence, normalization_scale
-from . import audio, autojaw, features, network as _network, phones as _phones, visemes as vis
+from . import audio, autojaw, bilabial, features, network as _network, phones as _phones, visemes as vis
 from .denoise import NoiseSuppressor
 
 #: Phone recognition without a transcript (phones.Recogniser methods): "allphone" (the phone
@@ -84,6 +84,18 @@ HORIZON_S = REACH_S + 0.05
 #: the lowest value whose step from the one before gains at least 1.5 points of /p b m/ per
 #: point of closures elsewhere on both (0.2 -> 0.15: 1.2 and 0.7).
 NETWORK_PP_PROBABILITY = 0.2
+
+#: ``auto`` closes the lips the same way where the lip-closure detector (``bilabial.py``: its own
+#: network on 0.6 s of log-mel spectra, trained on Drascula train) gives /p b m/ at least this
+#: probability in a 10 ms frame. It hears closures the recogniser turns into n, v, th or
+#: silence. Chosen on Drascula val and its six condition copies (reverb, Opus, hum, MP3, noise
+#: -26 dBFS, -40 dBFS; mean of the seven, tools/eval_speech.py measures: /p b m/ closed / lips
+#: closed at other phones; open_jaw and pauses do not move): off 78.0 / 25.3 %, 0.7: 80.6 /
+#: 25.9 %, **0.6: 82.0 / 26.6 %**, 0.5: 83.4 / 27.6 %, 0.4: 85.4 / 29.1 %, 0.3: 86.3 / 31.3 %.
+#: Rule as for NETWORK_PP_PROBABILITY: the lowest value whose step gains at least 1.5 points of
+#: /p b m/ per point of closures elsewhere (0.7 -> 0.6: 2.0; 0.6 -> 0.5: 1.4). Without the
+#: network's PP closures the detector gives the same curve (0.5: 82.0 / 26.7 %).
+DETECTOR_PROBABILITY = 0.6
 
 #: FAPs the estimator writes (besides FAP 1): the paper's five and the lip FAPs.
 MOUTH_FAPS = (3, 6, 7, 12, 13)
@@ -341,7 +353,8 @@ class PhoneticToFap:
     network : SpeechToFap, optional
         The network estimator at 16 kHz (``estimator.blend_network``), fed the same audio: its
         frames enter open_jaw (``autojaw``) and its PP closes the lips (``network_closure``):
-        what ``auto`` does without a transcript.
+        what ``auto`` does without a transcript. With it, the lip-closure detector
+        (``bilabial.BilabialDetector``) runs on the same audio and closes the lips too.
     """
 
     def __init__(self, fps: float = 30.0, *, text=None, visemes: bool = True, recogniser=None,
@@ -380,6 +393,9 @@ class PhoneticToFap:
         self._net_pp = np.zeros(0, np.float64)      # ... and its PP probability
         self._net0 = 0
         self._pp_reach = int(np.ceil(PP_REACH_S * self.fps)) + 1    # frames
+        self.detector = bilabial.BilabialDetector() if network is not None else None
+        self._det_t = np.zeros(0)                   # the detector's frame times (s) and
+        self._det_p = np.zeros(0)                   # P(/p b m/) not yet behind every frame
 
     def _feed_network(self, x, final: bool) -> None:
         if self.network is None:
@@ -394,6 +410,25 @@ class PhoneticToFap:
             probs = self.network.last_probabilities
             pp = probs[:, _PP] if probs is not None else np.zeros(len(part[0]))
             self._net_pp = np.concatenate([self._net_pp, pp])
+
+    def _feed_detector(self, x, final: bool) -> None:
+        if self.detector is None:
+            return
+        t, p = self.detector.flush() if final else self.detector.feed(x)
+        self._det_t = np.concatenate([self._det_t, t])
+        self._det_p = np.concatenate([self._det_p, p])
+
+    def _detector_frames(self, t: np.ndarray):
+        """(times, P(/p b m/)) of the detector's frames within ``PP_REACH_S`` of frame times
+        ``t`` (for ``fap_frames``); frames no later frame needs are dropped."""
+        if self.detector is None or not len(t):
+            return None
+        keep = (self._det_t >= t[0] - PP_REACH_S - bilabial.FRAME_S) & \
+               (self._det_t <= t[-1] + PP_REACH_S + bilabial.FRAME_S)
+        out = (self._det_t[keep], self._det_p[keep])
+        later = self._det_t >= t[-1] - PP_REACH_S - bilabial.FRAME_S
+        self._det_t, self._det_p = self._det_t[later], self._det_p[later]
+        return out
 
     def _network_frames(self, k0: int, k1: int):
         """((FAPU, viseme_select1) of frames k0..k1-1, (times, PP probabilities, block length)
@@ -470,12 +505,16 @@ class PhoneticToFap:
             if self.network is not None:
                 # a frame's lips need the network's PP of the frames around it
                 keep &= np.arange(k0, k1) < self._net0 + len(self._net_pp) - self._pp_reach
+            if self.detector is not None:
+                # ... and the detector's frames up to PP_REACH_S after it
+                last = self._det_t[-1] if len(self._det_t) else -1.0
+                keep &= t + PP_REACH_S + bilabial.FRAME_S <= last
             t = t[keep]
             k1 = k0 + len(t)
             if k1 <= k0:
                 return _empty()
         net, pp = self._network_frames(k0, k1)
-        values, fap1 = fap_frames(self._segs, t, self.visemes, net, pp)
+        values, fap1 = fap_frames(self._segs, t, self.visemes, net, pp, self._detector_frames(t))
         self._n_out = k1
         # drop the segments out of reach of every later frame
         t_next = t[-1] if len(t) else 0.0
@@ -493,6 +532,7 @@ class PhoneticToFap:
         self.n_samples += len(x)
         self._buf = np.concatenate([self._buf, x]) if len(self._buf) else x.copy()
         self._feed_network(x, final=False)
+        self._feed_detector(x, final=False)
         self._cut_ready(final=False)
         return self._emit(final=False)
 
@@ -502,6 +542,7 @@ class PhoneticToFap:
             raise FapkitError("PhoneticToFap: flush called twice")
         self._done = True
         self._feed_network(None, final=True)
+        self._feed_detector(None, final=True)
         self._cut_ready(final=True)
         return self._emit(final=True)
 
@@ -515,7 +556,8 @@ def output_mask(visemes: bool = True) -> np.ndarray:
     return m
 
 
-def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=None) -> tuple:
+def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=None,
+               detector_pp=None) -> tuple:
     """FAPs from phone segments at frame times (module doc, step 4).
 
     Parameters
@@ -534,6 +576,9 @@ def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=N
         Block centre times (s), the network's PP probability there and the block length (s),
         covering ``times`` +- ``PP_REACH_S``: the lips also close where it is high
         (``network_closure``).
+    detector_pp : (ndarray, ndarray), optional
+        The lip-closure detector's frame centre times (s) and P(/p b m/) (``bilabial``), over
+        the same span: the lips also close where it reaches ``DETECTOR_PROBABILITY``.
 
     Returns
     -------
@@ -555,6 +600,9 @@ def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=N
         X = autojaw.features(sent, fap1[:, 0], network[0], network[1])
         mouth[:, 0] = autojaw.combine(mouth[:, 0], X, autojaw.weights())
     closure = None if network_pp is None else network_closure(t, *network_pp)
+    if detector_pp is not None:
+        d = network_closure(t, *detector_pp, bilabial.FRAME_S, DETECTOR_PROBABILITY)
+        closure = d if closure is None else np.maximum(closure, d)
     lips = vis.lip_trajectories(segs, t, mouth[:, 0], reach=REACH_S, closure=closure)
     vals = np.clip(np.concatenate([mouth, lips], axis=1), _LO, _HI)
     values = np.zeros((len(t), spec.NUM_FAPS), np.int32)
@@ -564,16 +612,19 @@ def fap_frames(segments, times, visemes: bool = True, network=None, network_pp=N
     return values, fap1
 
 
-def network_closure(times, pp_times, pp, block_s: float) -> np.ndarray:
-    """The lip closure gate of ``auto`` from the network's PP probabilities, float (n,) in
-    [0, 1]: 1 over each block (``block_s`` long, centred at ``pp_times``) whose PP probability
-    reaches ``NETWORK_PP_PROBABILITY``, with the tails of a /p b m/ segment's gate
+def network_closure(times, pp_times, pp, block_s: float, threshold=None) -> np.ndarray:
+    """The lip closure gate of ``auto`` from PP probabilities, float (n,) in [0, 1]: 1 over each
+    block (``block_s`` long, centred at ``pp_times``) whose probability reaches ``threshold``
+    (default ``NETWORK_PP_PROBABILITY``, for the network's blocks; ``DETECTOR_PROBABILITY`` for
+    the detector's 10 ms frames), with the tails of a /p b m/ segment's gate
     (``visemes.CLOSURE_TAU``) around it, cut to 0 beyond ``PP_REACH_S`` (so a frame's gate
     depends on the blocks within that of it only, however the audio was chunked)."""
     t = np.asarray(times, np.float64)
     out = np.zeros(len(t))
     pp_times = np.asarray(pp_times, np.float64)
-    on = pp_times[np.asarray(pp, np.float64) >= NETWORK_PP_PROBABILITY]
+    if threshold is None:
+        threshold = NETWORK_PP_PROBABILITY
+    on = pp_times[np.asarray(pp, np.float64) >= threshold]
     if len(on) == 0 or len(t) == 0:
         return out
     gap = np.abs(t[:, None] - on[None, :])
