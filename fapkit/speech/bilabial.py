@@ -1,4 +1,4 @@
-"""A lip-closure detector: the probability that the lips are shut for /p b m/, every 10 ms.
+"""A lip-closure and pause detector: P(lips shut for /p b m/) and P(pause), every 10 ms.
 
 pocketsphinx's phone loop hears many real /m/ as /n/ and /b/ as /v/ or /dh/ (phones.py), and
 the network's viseme head sees only 4 blocks of energy and LPC, so both miss closures a viewer
@@ -7,7 +7,8 @@ sees. This detector looks at what a closure sounds like over a longer span: 40 l
 running mean of the speech spectrum (the channel), and the level against a running peak; a
 small dilated convolutional network (4 layers of 5 taps, dilations 1, 2, 4, 8) reads about
 0.54 s of past and ``lookahead`` frames (60 ms) of future and gives three classes per frame:
-other speech, /p b m/, pause. ``auto`` closes the lips where P(/p b m/) is high (``phonetic``).
+other speech, /p b m/, pause. ``auto`` closes the lips where P(/p b m/) is high and makes a
+pause of a run of frames where P(pause) is (``phonetic``).
 
 The bands stop at 5 kHz and the spectrum is normalised by its own running mean, so band-limited
 game audio (what it was trained on, 11 kHz resampled), full-band recordings and codecs look
@@ -39,8 +40,8 @@ TAU = 100
 COUNT0 = 20
 #: Decay of the running peak, natural-log units of power per frame (1 dB per second).
 PEAK_DECAY = 0.0023
-#: The class of /p b m/ in the network's output (0 other speech, 1 /p b m/, 2 pause).
-BILABIAL = 1
+#: Columns of the network's output: 0 other speech, 1 /p b m/, 2 pause.
+BILABIAL, PAUSE = 1, 2
 
 WEIGHTS = Path(__file__).with_name("weights") / "bilabial.npz"
 
@@ -140,7 +141,7 @@ class BilabialDetector:
         self._done = False
 
     def _network(self, x: np.ndarray) -> np.ndarray:
-        """Valid dilated convolutions over inputs (T, C) -> P(/p b m/) (T - reach,)."""
+        """Valid dilated convolutions over inputs (T, C) -> class probabilities (T - reach, 3)."""
         for (wt, b), d in zip(self.layers[:-1], self.dilations):
             k = wt.shape[2]
             n = len(x) - (k - 1) * d
@@ -152,12 +153,12 @@ class BilabialDetector:
         z = x @ wt[:, :, 0].T + b
         z -= z.max(axis=1, keepdims=True)
         e = np.exp(z)
-        return e[:, BILABIAL] / e.sum(axis=1)
+        return e / e.sum(axis=1, keepdims=True)
 
     def _run(self, inputs: np.ndarray) -> tuple:
         self._hist = np.concatenate([self._hist, inputs])
         if len(self._hist) <= self.reach:
-            return np.zeros(0), np.zeros(0)
+            return np.zeros(0), np.zeros((0, 3))
         p = self._network(self._hist)
         self._hist = self._hist[-self.reach:]
         j = np.arange(self._n_out, self._n_out + len(p))
@@ -165,15 +166,16 @@ class BilabialDetector:
         return (j * HOP + WIN / 2) / 16000.0, p
 
     def feed(self, x16) -> tuple:
-        """Push mono 16 kHz samples (float, full scale +-1); returns (frame centre times s,
-        P(/p b m/)) of the frames now final, float64 (k,) each."""
+        """Push mono 16 kHz samples (float, full scale +-1); returns the frames now final:
+        centre times (s) float64 (k,) and class probabilities float64 (k, 3) (columns
+        ``BILABIAL``, ``PAUSE`` and other speech)."""
         if self._done:
             raise FapkitError("BilabialDetector: feed after flush; make a new detector")
         s = np.concatenate([self._samples, np.asarray(x16, np.float64).reshape(-1)])
         n = n_frames(len(s))
         if n == 0:
             self._samples = s
-            return np.zeros(0), np.zeros(0)
+            return np.zeros(0), np.zeros((0, 3))
         idx = np.arange(WIN)[None, :] + HOP * np.arange(n)[:, None]
         raw = log_mel(s[idx])
         self._samples = s[n * HOP:]
@@ -188,7 +190,7 @@ class BilabialDetector:
 
 
 def detect(x16) -> tuple:
-    """P(/p b m/) of a whole 16 kHz recording: (frame centre times s, probabilities)."""
+    """A whole 16 kHz recording: (frame centre times s (k,), class probabilities (k, 3))."""
     d = BilabialDetector()
     a = d.feed(x16)
     b = d.flush()

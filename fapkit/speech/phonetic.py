@@ -97,6 +97,19 @@ NETWORK_PP_PROBABILITY = 0.2
 #: network's PP closures the detector gives the same curve (0.5: 82.0 / 26.7 %).
 DETECTOR_PROBABILITY = 0.6
 
+#: ... and ``auto`` makes a pause (``sil``, as the energy gate's) of every run of at least
+#: DETECTOR_MIN_PAUSE_S where the detector's P(pause) reaches DETECTOR_PAUSE_PROBABILITY: it
+#: was trained to call the reverberation tails, room noise and codec noise of real recording
+#: conditions pause, which the energy gate cannot tell from quiet speech. Chosen on the same
+#: seven sets (open_jaw r / pause frames near neutral / speech frames open / /p b m/ closed /
+#: lips closed elsewhere): off 0.795 / 94.0 / 88.3 / 82.0 / 26.6 %; 0.9, 100 ms: 0.796 / 94.8
+#: / 88.2 %; 0.7, 100 ms: 0.799 / 95.6 / 88.0 %; **0.5, 100 ms: 0.802 / 96.4 / 87.5 / 83.1 /
+#: 27.0 %**; 0.4, 100 ms: 0.802 / 96.7 / 87.2 %; 0.3, 100 ms: 0.802 / 97.0 / 86.5 %; 0.5 with
+#: 50 / 150 / 250 ms: 96.5 / 96.1 / 95.2 % of pauses. Rule: the most pause frames with speech
+#: frames open down by at most 1 point (0.4: 1.1).
+DETECTOR_PAUSE_PROBABILITY = 0.5
+DETECTOR_MIN_PAUSE_S = 0.1
+
 #: FAPs the estimator writes (besides FAP 1): the paper's five and the lip FAPs.
 MOUTH_FAPS = (3, 6, 7, 12, 13)
 OUTPUT_FAPS = MOUTH_FAPS + vis.LIP_FAPS
@@ -394,8 +407,9 @@ class PhoneticToFap:
         self._net0 = 0
         self._pp_reach = int(np.ceil(PP_REACH_S * self.fps)) + 1    # frames
         self.detector = bilabial.BilabialDetector() if network is not None else None
-        self._det_t = np.zeros(0)                   # the detector's frame times (s) and
-        self._det_p = np.zeros(0)                   # P(/p b m/) not yet behind every frame
+        self._det_t = np.zeros(0)                   # the detector's frame times (s),
+        self._det_p = np.zeros(0)                   # P(/p b m/) and P(pause), from the
+        self._det_q = np.zeros(0)                   # frames not yet behind every frame
 
     def _feed_network(self, x, final: bool) -> None:
         if self.network is None:
@@ -416,7 +430,30 @@ class PhoneticToFap:
             return
         t, p = self.detector.flush() if final else self.detector.feed(x)
         self._det_t = np.concatenate([self._det_t, t])
-        self._det_p = np.concatenate([self._det_p, p])
+        self._det_p = np.concatenate([self._det_p, p[:, bilabial.BILABIAL]])
+        self._det_q = np.concatenate([self._det_q, p[:, bilabial.PAUSE]])
+
+    def _detector_pauses(self, a: float, b: float) -> list:
+        """Runs of >= DETECTOR_MIN_PAUSE_S of the detector's frames centred in [a, b) s whose
+        P(pause) reaches DETECTOR_PAUSE_PROBABILITY: [(start_s, end_s)] (a frame is 10 ms)."""
+        if self.detector is None:
+            return []
+        inside = (self._det_t >= a) & (self._det_t < b)
+        t, quiet = self._det_t[inside], self._det_q[inside] >= DETECTOR_PAUSE_PROBABILITY
+        half = 0.5 * bilabial.FRAME_S
+        min_len = int(round(DETECTOR_MIN_PAUSE_S / bilabial.FRAME_S))
+        runs, k = [], 0
+        while k < len(t):
+            if quiet[k]:
+                j = k
+                while j < len(t) and quiet[j]:
+                    j += 1
+                if j - k >= min_len:
+                    runs.append((max(a, t[k] - half), min(b, t[j - 1] + half)))
+                k = j
+            else:
+                k += 1
+        return runs
 
     def _detector_frames(self, t: np.ndarray):
         """(times, P(/p b m/)) of the detector's frames within ``PP_REACH_S`` of frame times
@@ -428,6 +465,7 @@ class PhoneticToFap:
         out = (self._det_t[keep], self._det_p[keep])
         later = self._det_t >= t[-1] - PP_REACH_S - bilabial.FRAME_S
         self._det_t, self._det_p = self._det_t[later], self._det_p[later]
+        self._det_q = self._det_q[later]
         return out
 
     def _network_frames(self, k0: int, k1: int):
@@ -467,6 +505,7 @@ class PhoneticToFap:
         else:
             segs = self.rec.phones(heard, offset)
         segs = apply_pauses(segs, self.gate.pauses(pcm, offset, energy))
+        segs = apply_pauses(segs, self._detector_pauses(offset, offset + len(pcm) / audio.TARGET_RATE))
         self._segs.extend(segs)
         if self.collect is not None:
             self.collect.extend(segs)
@@ -478,6 +517,12 @@ class PhoneticToFap:
                 cut = len(self._buf)
             else:
                 cut = quietest_cut(self._buf, self.min_len, self.max_len)
+                if self.detector is not None and not final:
+                    # the stretch's pauses need the detector's frames up to its end; they come
+                    # with the next feed (the cut does not move: it only looks at max_len)
+                    end_s = (self._buf0 + cut) / audio.TARGET_RATE
+                    if not len(self._det_t) or self._det_t[-1] < end_s - bilabial.FRAME_S:
+                        break
             pcm, self._buf = self._buf[:cut], self._buf[cut:]
             offset = self._buf0 / audio.TARGET_RATE
             self._buf0 += cut

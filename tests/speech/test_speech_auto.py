@@ -73,7 +73,9 @@ def _run(x, network, step, fap1=False):
     return out + (np.concatenate([p[2] for p in parts]),) if fap1 else out
 
 
-def test_auto_is_the_phonetic_frames_with_the_combined_jaw():
+def test_auto_is_the_phonetic_frames_with_the_combined_jaw(monkeypatch):
+    # the detector's pauses change the phonetic segments (its own tests); here only the jaw
+    monkeypatch.setattr(phonetic, "DETECTOR_PAUSE_PROBABILITY", 2.0)
     x = _speechlike(4.0)
     fr, pure, vis1 = _run(x, None, 16000 * 5, fap1=True)
     fr2, auto = _run(x, blend_network(30.0), 16000 * 5)

@@ -37,7 +37,8 @@ def test_frames_are_whole_windows_every_10_ms():
     assert len(t) == len(p) == bilabial.n_frames(16000)
     assert t[0] == pytest.approx(bilabial.WIN / 2 / 16000)
     assert np.allclose(np.diff(t), bilabial.FRAME_S)
-    assert np.all((p >= 0) & (p <= 1))
+    assert p.shape == (len(t), 3) and np.all((p >= 0) & (p <= 1))
+    assert np.allclose(p.sum(axis=1), 1.0)
 
 
 def test_the_mel_bank_covers_80_hz_to_5_khz():
@@ -113,3 +114,42 @@ def test_a_detected_closure_shuts_the_lips_and_leaves_the_jaw():
     dp[k] = phonetic.DETECTOR_PROBABILITY - 1e-6                 # below the threshold: nothing
     same, _ = phonetic.fap_frames(segs, times, False, detector_pp=(dt, dp))
     assert np.array_equal(same, plain)
+
+
+def test_the_detector_s_pause_runs_become_pauses(monkeypatch):
+    from fapkit.speech import phones
+    est = phonetic.PhoneticToFap(recogniser=phones.Recogniser(), network=None)
+    est.detector = bilabial.BilabialDetector()            # as auto has it
+    est._det_t = (np.arange(100) * bilabial.HOP + bilabial.WIN / 2) / 16000
+    est._det_q = np.zeros(100)
+    est._det_q[20:35] = phonetic.DETECTOR_PAUSE_PROBABILITY     # 150 ms: a pause
+    est._det_q[50:55] = 1.0                                      # 50 ms: too short
+    runs = est._detector_pauses(0.0, 1.0)
+    assert len(runs) == 1
+    a, b = runs[0]
+    assert a == pytest.approx(est._det_t[20] - 0.005) and b == pytest.approx(est._det_t[34] + 0.005)
+    assert est._detector_pauses(0.3, 1.0) == []                  # only frames inside the stretch
+
+
+def test_auto_with_the_detector_does_not_depend_on_the_chunk_size(monkeypatch):
+    from fapkit.speech import phones
+    from fapkit.speech.estimator import blend_network
+    monkeypatch.setattr(phonetic, "DETECTOR_PROBABILITY", 0.2)      # closures on this signal
+    x = _voice(6.0)
+    t, p = bilabial.detect(x)
+    # both kinds of detector decision happen here (so the test is not trivially equal)
+    assert np.any(p[:, bilabial.BILABIAL] >= 0.2)
+    assert np.any(p[:, bilabial.PAUSE] >= phonetic.DETECTOR_PAUSE_PROBABILITY)
+
+    def run(step, max_stretch):
+        est = phonetic.PhoneticToFap(recogniser=phones.Recogniser(), network=blend_network(30.0),
+                                     max_stretch_s=max_stretch)
+        parts = [est.feed_arrays(x[i:i + step]) for i in range(0, len(x), step)]
+        parts.append(est.flush_arrays())
+        return np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts])
+
+    for max_stretch in (2.0, 16.0):       # stretches cut inside the audio, and one stretch
+        a = run(777, max_stretch)
+        b = run(16000 * 6, max_stretch)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+        assert np.any(a[1][:, JAW] > 0) and np.any(a[1][:, JAW] == 0)
