@@ -195,7 +195,8 @@ def main(argv=None) -> int:
     convs = [m for m in net.f if isinstance(m, torch.nn.Conv1d)]
     arrays = {f"w{i}": c.weight.detach().numpy().astype(np.float64) for i, c in enumerate(convs)}
     arrays.update({f"b{i}": c.bias.detach().numpy().astype(np.float64) for i, c in enumerate(convs)})
-    meta = {"made": datetime.date.today().isoformat(), "command": "python tools/train_bilabial.py " + " ".join(sys.argv[1:] if argv is None else argv),
+    command = "python tools/train_bilabial.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    meta = {"made": datetime.date.today().isoformat(), "command": command,
             "train_set": args.train_set, "copies": args.copies, "epoch": best_epoch,
             "val_auc": round(best, 4), "torch": torch.__version__, "seed": args.seed}
     args.output.parent.mkdir(parents=True, exist_ok=True)

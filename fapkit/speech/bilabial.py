@@ -111,7 +111,8 @@ def load_weights(path=None) -> dict:
             w = {k: z[k] for k in z.files}
     except (OSError, ValueError) as exc:
         raise FapkitError(f"{p}: cannot read the bilabial detector's weights ({exc})") from exc
-    need = {"prior", "dilations", "lookahead"} | {f"w{i}" for i in range(len(w.get("dilations", [])) + 1)}
+    layers = range(len(w.get("dilations", [])) + 1)
+    need = {"prior", "dilations", "lookahead"} | {f"{k}{i}" for i in layers for k in "wb"}
     missing = sorted(need - set(w))
     if missing:
         raise FapkitError(f"{p}: not a bilabial detector weight file (missing {', '.join(missing)})")

@@ -35,7 +35,8 @@ import numpy as np
 from .. import spec
 from ..errors import AlignmentWarning, ArgumentError, AudioWarning, FapkitError, TranscriptError
 from ..stream import FapSequence, normalization_scale
-from . import audio, autojaw, bilabial, features, network as _network, phones as _phones, visemes as vis
+from . import audio, autojaw, bilabial, features, network as _network, phones as _phones
+from . import visemes as vis
 from .denoise import NoiseSuppressor
 
 #: Phone recognition without a transcript (phones.Recogniser methods): "allphone" (the phone
@@ -505,7 +506,8 @@ class PhoneticToFap:
         else:
             segs = self.rec.phones(heard, offset)
         segs = apply_pauses(segs, self.gate.pauses(pcm, offset, energy))
-        segs = apply_pauses(segs, self._detector_pauses(offset, offset + len(pcm) / audio.TARGET_RATE))
+        end = offset + len(pcm) / audio.TARGET_RATE
+        segs = apply_pauses(segs, self._detector_pauses(offset, end))
         self._segs.extend(segs)
         if self.collect is not None:
             self.collect.extend(segs)
