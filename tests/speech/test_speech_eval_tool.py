@@ -224,3 +224,22 @@ def test_conftest_transcripts_are_read_without_running_the_file(tmp_path):
                         '    return {"mfa_breaths": "montreal forced aligner", "x": "<hes-a> b"}\n')
     assert mes.conftest_transcripts(conftest) == {"mfa_breaths": "montreal forced aligner",
                                                   "x": "<hes-a> b"}
+
+
+def test_train_bilabial_labels_frames_from_the_phones_and_takes_the_detector_s_features():
+    import train_bilabial as tb
+    from fapkit.speech import bilabial
+    phones = [(0.0, 0.1, "pau"), (0.1, 0.2, "m"), (0.2, 0.3, "aa"), (0.3, 0.35, "sil")]
+    n = 40
+    y = tb.frame_classes(phones, n)
+    t = (np.arange(n) * bilabial.HOP + bilabial.WIN / 2) / 16000
+    assert np.array_equal(y[(t >= 0.1) & (t < 0.2)], np.ones(((t >= 0.1) & (t < 0.2)).sum()))
+    assert np.all(y[(t >= 0.2) & (t < 0.3)] == 0)
+    assert np.all(y[t < 0.1] == 2) and np.all(y[t >= 0.3] == 2)      # pauses and after the end
+    x = np.random.default_rng(0).standard_normal(8000) * 0.1
+    r = tb.raw_features(x)
+    frames = x[np.arange(bilabial.WIN)[None, :] + bilabial.HOP * np.arange(len(r))[:, None]]
+    assert np.allclose(r, bilabial.log_mel(frames))
+    assert len(r) == bilabial.n_frames(len(x))
+    prior = tb.speech_prior([(r, None)])          # the louder 40 % of frames' mean shape
+    assert prior.shape == (bilabial.NMEL,) and np.all(np.isfinite(prior))
