@@ -10,10 +10,11 @@ small dilated convolutional network (4 layers of 5 taps, dilations 1, 2, 4, 8) r
 other speech, /p b m/, pause. ``auto`` closes the lips where P(/p b m/) is high and makes a
 pause of a run of frames where P(pause) is (``phonetic``).
 
-The bands stop at 5 kHz and the spectrum is normalised by its own running mean, so band-limited
-game audio (what it was trained on, 11 kHz resampled), full-band recordings and codecs look
-alike to it. Everything is sequential per frame, so the probabilities do not depend on how the
-audio is cut into chunks.
+The bands stop at 5 kHz, so band-limited game audio (what it was trained on, 11 kHz resampled)
+and full-band recordings cover the same band, and the running mean takes out the microphone's
+colour. Other voices still look less like its training speech: at its threshold it hears 46 %
+of the /p b m/ of Drascula val but 13 % of those of the MFA recordings (model card). Everything
+is sequential per frame, so the probabilities do not depend on how the audio is cut into chunks.
 
 The weights (``weights/bilabial.npz``) are made by ``tools/train_bilabial.py`` (torch, training
 only) from forced-aligned real speech; inference here is numpy (five matrix products a layer).
