@@ -39,9 +39,9 @@ from fapkit.speech import bilabial, corpus, train  # noqa: E402
 PAUSES = ("sil", "pau", "h#")
 
 
-def frame_classes(phones, n: int) -> np.ndarray:
+def frame_classes(phones, n: int, hop: int = bilabial.HOP) -> np.ndarray:
     """Class per detector frame (0 other speech, 1 /p b m/, 2 pause) from (start, end, phone)."""
-    t = (np.arange(n) * bilabial.HOP + bilabial.WIN / 2) / 16000.0
+    t = (np.arange(n) * hop + bilabial.WIN / 2) / 16000.0
     y = np.full(n, 2, np.int64)
     for a, b, p in phones:
         k = (t >= a) & (t < b)
@@ -49,13 +49,14 @@ def frame_classes(phones, n: int) -> np.ndarray:
     return y
 
 
-def raw_features(x: np.ndarray) -> np.ndarray:
-    n = bilabial.n_frames(len(x))
-    idx = np.arange(bilabial.WIN)[None, :] + bilabial.HOP * np.arange(n)[:, None]
+def raw_features(x: np.ndarray, hop: int = bilabial.HOP) -> np.ndarray:
+    n = bilabial.n_frames(len(x), hop)
+    idx = np.arange(bilabial.WIN)[None, :] + hop * np.arange(n)[:, None]
     return bilabial.log_mel(np.asarray(x, np.float64)[idx])
 
 
-def load_set(spec_: str, copies: int = 0, rng=None, rooms=None, log=print) -> list:
+def load_set(spec_: str, copies: int = 0, rng=None, rooms=None, log=print,
+             hop: int = bilabial.HOP) -> list:
     """[(raw log-mel (n, 41), classes (n,))] of a set, each clip clean and ``copies`` times
     through a recording condition."""
     import eval_speech as E
@@ -69,8 +70,8 @@ def load_set(spec_: str, copies: int = 0, rng=None, rooms=None, log=print) -> li
         versions = [x] + [train.recording_condition(train.random_channel(x, rng), rng, rooms=rooms)
                           for _ in range(copies)]
         for v in versions:
-            r = raw_features(v)
-            out.append((r, frame_classes(phones, len(r))))
+            r = raw_features(v, hop)
+            out.append((r, frame_classes(phones, len(r), hop)))
         if copies and (i + 1) % 100 == 0:
             log(f"  {spec_}: {i + 1}/{len(entries)} clips ({time.time() - t0:.0f} s)")
     return out
@@ -131,9 +132,13 @@ def main(argv=None) -> int:
     ap.add_argument("--copies", type=int, default=4, help="recording-condition copies per clip")
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--hidden", type=int, default=64)
-    ap.add_argument("--lookahead", type=int, default=6, help="frames of 10 ms")
+    ap.add_argument("--lookahead", type=int, default=6, help="frames of look-ahead")
+    ap.add_argument("--hop", type=int, default=bilabial.HOP,
+                    help="16 kHz samples per frame (default 160: 10 ms)")
     ap.add_argument("--dropout", type=float, default=0.2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--float32", action="store_true",
+                    help="store the weights as float32 (the detector then computes in float32)")
     args = ap.parse_args(argv)
     try:
         import torch
@@ -145,10 +150,10 @@ def main(argv=None) -> int:
     rng = np.random.default_rng(args.seed + 1)
     rooms = [train.room_impulse_response(rng) for _ in range(24)]
     print(f"features of {args.train_set} (+{args.copies} condition copies per clip)", flush=True)
-    tr_raw = load_set(args.train_set, args.copies, rng, rooms)
+    tr_raw = load_set(args.train_set, args.copies, rng, rooms, hop=args.hop)
     prior = speech_prior(tr_raw[::args.copies + 1])            # the clean copies
     tr = normalise(tr_raw, prior)
-    vals = {v: normalise(load_set(v), prior) for v in args.val}
+    vals = {v: normalise(load_set(v, hop=args.hop), prior) for v in args.val}
     dilations = (1, 2, 4, 8)
     net = make_net(torch, tr[0][0].shape[1], args.hidden, dilations, args.lookahead, args.dropout)
     opt = torch.optim.Adam(net.parameters(), 1e-3, weight_decay=1e-5)
@@ -193,15 +198,18 @@ def main(argv=None) -> int:
             best_state = {k: v.detach().clone() for k, v in net.state_dict().items()}
     net.load_state_dict(best_state)
     convs = [m for m in net.f if isinstance(m, torch.nn.Conv1d)]
-    arrays = {f"w{i}": c.weight.detach().numpy().astype(np.float64) for i, c in enumerate(convs)}
-    arrays.update({f"b{i}": c.bias.detach().numpy().astype(np.float64) for i, c in enumerate(convs)})
+    dtype = np.float32 if args.float32 else np.float64
+    arrays = {f"w{i}": c.weight.detach().numpy().astype(dtype) for i, c in enumerate(convs)}
+    arrays.update({f"b{i}": c.bias.detach().numpy().astype(dtype) for i, c in enumerate(convs)})
     command = "python tools/train_bilabial.py " + " ".join(sys.argv[1:] if argv is None else argv)
     meta = {"made": datetime.date.today().isoformat(), "command": command,
             "train_set": args.train_set, "copies": args.copies, "epoch": best_epoch,
-            "val_auc": round(best, 4), "torch": torch.__version__, "seed": args.seed}
+            "val_auc": round(best, 4), "torch": torch.__version__, "seed": args.seed,
+            "hop": args.hop, "hidden": args.hidden}
     args.output.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.output.with_name(args.output.name + ".tmp.npz")
     np.savez(tmp, prior=prior, dilations=np.array(dilations), lookahead=np.array(args.lookahead),
+             hop=np.array(args.hop),
              meta=np.array(json.dumps(meta)), **arrays)
     tmp.replace(args.output)
     print(f"wrote {args.output}: epoch {best_epoch}, mean val AUC {best:.3f}")

@@ -28,10 +28,11 @@ import numpy as np
 
 from ..errors import FapkitError
 
-#: Analysis: 16 kHz samples per hop and window, FFT length, mel bands and their range (Hz).
+#: Analysis: 16 kHz samples per hop (the default; a weight file may give its own, ``hop``) and
+#: window, FFT length, mel bands and their range (Hz).
 HOP, WIN, NFFT, NMEL = 160, 400, 512, 40
 FMIN, FMAX = 80.0, 5000.0
-#: Seconds per detector frame, and the centre of frame j: (j * HOP + WIN / 2) / 16000.
+#: Seconds per detector frame at the default hop; frame j is centred at (j * hop + WIN / 2) / 16000.
 FRAME_S = HOP / 16000.0
 #: Running spectral mean: frames within FLOOR_DB of the running peak count as speech; the mean
 #: starts from the training speech's mean as COUNT0 frames' worth and then averages at most the
@@ -67,16 +68,38 @@ def mel_bank() -> np.ndarray:
     return bank
 
 
-def log_mel(frames: np.ndarray) -> np.ndarray:
-    """Windowed frames float (n, WIN) -> float64 (n, NMEL + 1): log mel energies and log power."""
-    spec = np.abs(np.fft.rfft(frames * np.hanning(WIN), NFFT)) ** 2
-    return np.concatenate([np.log(spec @ mel_bank().T + 1e-10),
+@functools.lru_cache(maxsize=1)
+def _window() -> np.ndarray:
+    return np.hanning(WIN)
+
+
+def log_mel(frames: np.ndarray, dtype=np.float64) -> np.ndarray:
+    """Frames float (n, WIN) -> float64 (n, NMEL + 1): log mel energies and log power of the
+    Hann-windowed frames; the FFT in ``dtype`` (float32: the streaming detector's, faster). The
+    rest is float64 whatever ``dtype``: float32 matrix products round differently for different
+    numbers of rows, and the frames must not depend on how the audio was chunked."""
+    if np.dtype(dtype) == np.float64:
+        spec = np.abs(np.fft.rfft(frames * _window(), NFFT)) ** 2
+    else:
+        from scipy import fft
+        z = fft.rfft(np.asarray(frames, dtype) * _window().astype(dtype), NFFT)
+        spec = (z.real.astype(np.float64) ** 2 + z.imag.astype(np.float64) ** 2)
+    lo, hi, bank = _mel_band()
+    return np.concatenate([np.log(spec[:, lo:hi] @ bank + 1e-10),
                            np.log(spec.sum(axis=1) + 1e-10)[:, None]], axis=1)
 
 
-def n_frames(n_samples: int) -> int:
+@functools.lru_cache(maxsize=1)
+def _mel_band() -> tuple:
+    """The FFT bins the mel filters use (lo, hi) and the filters there, (hi - lo, NMEL)."""
+    used = np.nonzero(mel_bank().sum(axis=0) > 0)[0]
+    lo, hi = int(used[0]), int(used[-1]) + 1
+    return lo, hi, np.ascontiguousarray(mel_bank()[:, lo:hi].T)
+
+
+def n_frames(n_samples: int, hop: int = HOP) -> int:
     """Detector frames in ``n_samples`` of 16 kHz audio (whole windows only)."""
-    return 0 if n_samples < WIN else 1 + (n_samples - WIN) // HOP
+    return 0 if n_samples < WIN else 1 + (n_samples - WIN) // hop
 
 
 class Normaliser:
@@ -88,18 +111,47 @@ class Normaliser:
         self.peak = None
 
     def __call__(self, raw: np.ndarray) -> np.ndarray:
-        """float (n, NMEL + 1) from ``log_mel`` -> the network's inputs, float64 (n, NMEL + 1)."""
-        out = np.empty_like(raw, dtype=np.float64)
-        floor = FLOOR_DB / (10.0 / np.log(10.0))
-        for i in range(len(raw)):
-            level = raw[i, -1]
-            shape = raw[i, :-1] - level
-            self.peak = level if self.peak is None else max(level, self.peak - PEAK_DECAY)
-            if level > self.peak - floor:
-                self.count += 1
-                self.mu += (shape - self.mu) / min(self.count, TAU)
-            out[i, :-1] = shape - self.mu
-            out[i, -1] = (level - self.peak) / 3.0
+        """float (n, NMEL + 1) from ``log_mel`` -> the network's inputs, float64 (n, NMEL + 1).
+
+        Per frame i (in order): peak = max(level, peak - PEAK_DECAY); a frame within FLOOR_DB of
+        it counts as speech and moves the mean by (shape - mean) / min(count, TAU); the output
+        is shape - mean and (level - peak) / 3. Vectorised: the peak is a running maximum, the
+        mean a first-order recursion over the speech frames (scipy's lfilter once the count
+        reaches TAU; the at most TAU - COUNT0 frames before that one by one)."""
+        from scipy.signal import lfilter
+        raw = np.asarray(raw, np.float64)
+        n = len(raw)
+        out = np.empty_like(raw)
+        if n == 0:
+            return out
+        level = raw[:, -1]
+        shape = raw[:, :-1] - level[:, None]
+        i = np.arange(n)
+        peak = np.maximum.accumulate(level + PEAK_DECAY * i) - PEAK_DECAY * i
+        if self.peak is not None:
+            peak = np.maximum(peak, self.peak - PEAK_DECAY * (i + 1))
+        self.peak = peak[-1]
+        speech = np.nonzero(level > peak - FLOOR_DB / (10.0 / np.log(10.0)))[0]
+        before = self.mu
+        means = np.empty((len(speech), shape.shape[1]))
+        mu, count, k = self.mu.copy(), self.count, 0
+        while k < len(speech) and count + 1 < TAU:
+            count += 1
+            mu = mu + (shape[speech[k]] - mu) / count
+            means[k] = mu
+            k += 1
+        if k < len(speech):
+            a = 1.0 / TAU
+            means[k:] = lfilter([a], [1.0, a - 1.0], shape[speech[k:]], axis=0,
+                                zi=((1.0 - a) * mu)[None, :])[0]
+            count += len(speech) - k
+            mu = means[-1].copy()
+        self.mu, self.count = mu, count
+        last = np.searchsorted(speech, i, side="right") - 1      # the speech frame in force
+        held = np.where((last >= 0)[:, None], means[np.maximum(last, 0)] if len(speech) else 0.0,
+                        before)
+        out[:, :-1] = shape - held
+        out[:, -1] = (level - peak) / 3.0
         return out
 
 
@@ -124,14 +176,23 @@ class BilabialDetector:
     """Stream 16 kHz audio in, get P(/p b m/) per 10 ms frame out (module doc).
 
     ``feed`` returns the frames now final (their lookahead has arrived); ``flush`` the rest.
-    Frame j is centred at ``(j * HOP + WIN / 2) / 16000`` s.
+    Frame j is centred at ``(j * hop + WIN / 2) / 16000`` s (``frame_s`` = hop / 16000).
     """
 
     def __init__(self, weights=None):
         w = load_weights(weights)
         self.dilations = [int(d) for d in w["dilations"]]
-        self.layers = [(w[f"w{i}"], w[f"b{i}"]) for i in range(len(self.dilations) + 1)]
+        #: float32 weights ask for the float32 FFT (the streaming detector's); the network
+        #: itself runs in float64 (see ``log_mel``)
+        self.dtype = w["w0"].dtype
+        self.layers = [(w[f"w{i}"].astype(np.float64), w[f"b{i}"].astype(np.float64))
+                       for i in range(len(self.dilations) + 1)]
+        # each layer's weights (out, in, taps) as one (taps * in, out) matrix, tap-major
+        self._taps = [(np.ascontiguousarray(wt.transpose(2, 1, 0).reshape(-1, wt.shape[0])), b)
+                      for wt, b in self.layers]
         self.lookahead = int(w["lookahead"])
+        self.hop = int(w["hop"]) if "hop" in w else HOP
+        self.frame_s = self.hop / 16000.0
         k = self.layers[0][0].shape[2]
         self.reach = (k - 1) * sum(self.dilations)          # receptive field - 1, in frames
         self.norm = Normaliser(w["prior"])
@@ -144,15 +205,14 @@ class BilabialDetector:
 
     def _network(self, x: np.ndarray) -> np.ndarray:
         """Valid dilated convolutions over inputs (T, C) -> class probabilities (T - reach, 3)."""
-        for (wt, b), d in zip(self.layers[:-1], self.dilations):
-            k = wt.shape[2]
+        for (wt, b), d in zip(self._taps[:-1], self.dilations):
+            k = len(wt) // x.shape[1]
             n = len(x) - (k - 1) * d
-            y = np.broadcast_to(b, (n, len(b))).copy()
-            for j in range(k):
-                y += x[j * d:j * d + n] @ wt[:, :, j].T
-            x = np.maximum(y, 0.0)
-        wt, b = self.layers[-1]
-        z = x @ wt[:, :, 0].T + b
+            # the k taps side by side, one matrix product (faster than k small ones)
+            x = np.maximum(np.concatenate([x[j * d:j * d + n] for j in range(k)], axis=1) @ wt
+                           + b, 0.0)
+        wt, b = self._taps[-1]
+        z = x @ wt + b
         z -= z.max(axis=1, keepdims=True)
         e = np.exp(z)
         return e / e.sum(axis=1, keepdims=True)
@@ -165,7 +225,7 @@ class BilabialDetector:
         self._hist = self._hist[-self.reach:]
         j = np.arange(self._n_out, self._n_out + len(p))
         self._n_out += len(p)
-        return (j * HOP + WIN / 2) / 16000.0, p
+        return (j * self.hop + WIN / 2) / 16000.0, p
 
     def feed(self, x16) -> tuple:
         """Push mono 16 kHz samples (float, full scale +-1); returns the frames now final:
@@ -174,13 +234,13 @@ class BilabialDetector:
         if self._done:
             raise FapkitError("BilabialDetector: feed after flush; make a new detector")
         s = np.concatenate([self._samples, np.asarray(x16, np.float64).reshape(-1)])
-        n = n_frames(len(s))
+        n = n_frames(len(s), self.hop)
         if n == 0:
             self._samples = s
             return np.zeros(0), np.zeros((0, 3))
-        idx = np.arange(WIN)[None, :] + HOP * np.arange(n)[:, None]
-        raw = log_mel(s[idx])
-        self._samples = s[n * HOP:]
+        frames = np.lib.stride_tricks.sliding_window_view(s, WIN)[:n * self.hop:self.hop]
+        raw = log_mel(frames, self.dtype)
+        self._samples = s[n * self.hop:]
         return self._run(self.norm(raw))
 
     def flush(self) -> tuple:
@@ -191,9 +251,9 @@ class BilabialDetector:
         return self._run(np.zeros((self.lookahead, self._hist.shape[1])))
 
 
-def detect(x16) -> tuple:
+def detect(x16, weights=None) -> tuple:
     """A whole 16 kHz recording: (frame centre times s (k,), class probabilities (k, 3))."""
-    d = BilabialDetector()
+    d = BilabialDetector(weights)
     a = d.feed(x16)
     b = d.flush()
     return np.concatenate([a[0], b[0]]), np.concatenate([a[1], b[1]])
