@@ -3,7 +3,8 @@
 Pipeline per block of 1/fps s: resample to 16 kHz (fapkit.audio.StreamResampler) -> energy and
 LPC (features) -> standardise, stack context -> network -> pause decay (pauses from vad.py, or
 the paper's energy rule for the paper's network) -> eq. 9 low-pass ->
-FAPU (postprocess) -> FAP 1 viseme (visemes). Every stage keeps its own state, so audio can
+FAPU (postprocess) -> FAP 1 viseme (visemes) -> the streaming lip-closure and pause detector's
+pauses and PP (bilabial.py; networks with look-ahead). Every stage keeps its own state, so audio can
 be fed in chunks of any size and the frames are the same as for one call on the whole signal.
 
 Latency: frame ``i`` is emitted once the block ``i + future + 1`` is complete: ``future``
@@ -18,8 +19,8 @@ import numpy as np
 from .. import audio as audio_io, spec
 from ..errors import ArgumentError, FapkitError
 from ..stream import NUM_VISEME_FIELDS, FapSequence
-from . import audio, postprocess, visemes as vis
-from .features import FeatureExtractor
+from . import audio, bilabial, postprocess, visemes as vis
+from .features import FeatureExtractor, block_boundaries
 from .network import OUTPUT_FAPS, load_network
 from .vad import SpeechDetector
 
@@ -36,6 +37,25 @@ _EMPTY = (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
 #: Rule: the lowest value whose step from the one before gains at least 1.5 points of /p b m/
 #: per point of closures elsewhere on both (0.15 -> 0.1: 1.7 and 1.3).
 PP_MIN_PROBABILITY = 0.15
+
+#: The streaming lip-closure and pause detector (bilabial.py with ``weights/bilabial_stream.npz``:
+#: 20 ms frames, 16 channels, 40 ms of look-ahead, so it fits in the two frames of latency the
+#: network has anyway; about 0.1 s of CPU per 10 minutes). Networks with look-ahead use it
+#: (``detector="auto"``): a frame is neutral (FAPs 0, FAP 1 sil) where the block's mean P(pause)
+#: reaches DETECTOR_PAUSE_PROBABILITY, and FAP 1 says PP where the block's highest P(/p b m/)
+#: reaches DETECTOR_PP_PROBABILITY (open_jaw untouched). Chosen on Drascula val and its six
+#: condition copies (mean of the seven; open_jaw r / pause frames near neutral / speech frames
+#: open / /p b m/ closed / lips closed at other phones): off 0.738 / 91.6 / 86.9 / 64.6 / 25.8 %.
+#: PP alone: 0.6: 64.6 / 25.9 %, 0.5: 68.0 / 26.4 %, **0.4: 74.5 / 28.8 %**, 0.3: 81.5 / 33.7 %
+#: (the rule of PP_MIN_PROBABILITY; 0.4 -> 0.3 gains 1.4 points per point). Pauses alone: 0.5:
+#: 93.6 / 86.3 %, **0.4: 94.3 / 85.9 %**, 0.3: 94.9 / 85.2 % (the rule of
+#: phonetic.DETECTOR_PAUSE_PROBABILITY: the most pause frames with speech frames open down by at
+#: most 1 point). Both: 0.739 / 94.3 / 85.9 / 74.5 / 29.2 %. A 24-channel detector heard more
+#: (77.8 % /p b m/) but took the network under 1000x real time in float64 (975x; float32
+#: products, 1112x, round differently for different chunk sizes).
+STREAM_DETECTOR = bilabial.WEIGHTS.with_name("bilabial_stream.npz")
+DETECTOR_PP_PROBABILITY = 0.4
+DETECTOR_PAUSE_PROBABILITY = 0.4
 
 
 class SpeechToFap:
@@ -66,6 +86,9 @@ class SpeechToFap:
         ``pause_relative_db`` under the running peak). "auto" (default): "vad" for a network
         with look-ahead (the shipped default), "energy" for one without (the paper's
         network, kept as the paper and its model card describe it, at one frame of latency).
+    detector : "auto" or bool
+        Run the streaming lip-closure and pause detector (``DETECTOR_PP_PROBABILITY``). "auto"
+        (default): for networks with look-ahead (the shipped default), not for the paper's.
 
     Examples
     --------
@@ -77,7 +100,7 @@ class SpeechToFap:
     def __init__(self, weights=None, fps=30.0, visemes: bool = True, rate: int = audio.TARGET_RATE,
                  pause_floor_db: float = postprocess.PAUSE_FLOOR_DB,
                  pause_relative_db: float = postprocess.PAUSE_RELATIVE_DB,
-                 pause_tau: float | None = None, pauses: str = "auto"):
+                 pause_tau: float | None = None, pauses: str = "auto", detector="auto"):
         self.net = load_network(weights)
         if pauses not in ("auto", "vad", "energy"):
             raise ArgumentError(f"SpeechToFap: pauses must be 'auto', 'vad' or 'energy', got {pauses!r}")
@@ -119,6 +142,13 @@ class SpeechToFap:
         #: viseme head or with ``visemes=False``.
         self.last_probabilities = None
         self._clips = audio.ClipCounter(self._source)
+        if detector == "auto":
+            detector = self.net.future >= 1
+        # the detector's per-block statistics, blocks _dk0 ...: highest P(/p b m/), summed
+        # P(pause) and frame count; _ddone blocks have all their frames
+        self._det = bilabial.BilabialDetector(STREAM_DETECTOR) if detector else None
+        self._dk0, self._ddone = 0, 0
+        self._dmax, self._dsum, self._dcnt = np.zeros(0), np.zeros(0), np.zeros(0)
 
     @property
     def latency_frames(self) -> int:
@@ -130,11 +160,53 @@ class SpeechToFap:
         return self._n_out
 
     # ------------------------------------------------------------------ core
+    def _feed_detector(self, samples16: np.ndarray, final: bool) -> None:
+        """The detector's new frames into per-block statistics (blocks as the features')."""
+        t, p = self._det.flush() if final else self._det.feed(samples16)
+        if final:
+            self._ddone = np.iinfo(np.int64).max
+        if not len(t):
+            return
+        centre = np.rint(t * audio.TARGET_RATE).astype(np.int64)      # j * hop + WIN / 2
+        # block boundaries far enough to hold the next frame's centre too
+        n = int((centre[-1] + self._det.hop) * self.fps / audio.TARGET_RATE) + 2 - self._dk0
+        b = block_boundaries(self._dk0, self._dk0 + n, self.fps, audio.TARGET_RATE)
+        k = np.searchsorted(b, centre, side="right") - 1
+        if len(self._dmax) < n:
+            pad = n - len(self._dmax)
+            self._dmax = np.concatenate([self._dmax, np.zeros(pad)])
+            self._dsum = np.concatenate([self._dsum, np.zeros(pad)])
+            self._dcnt = np.concatenate([self._dcnt, np.zeros(pad)])
+        np.maximum.at(self._dmax, k, p[:, bilabial.BILABIAL])
+        np.add.at(self._dsum, k, p[:, bilabial.PAUSE])
+        np.add.at(self._dcnt, k, 1.0)
+        if not final:
+            # a block is complete once the next frame would be centred past its end
+            self._ddone = self._dk0 + int(np.searchsorted(b[1:], centre[-1] + self._det.hop,
+                                                          side="right"))
+
+    def _detector_blocks(self, i0: int, i1: int) -> tuple:
+        """(pause, PP) bool (i1 - i0,) of output frames i0 .. i1 - 1; older blocks dropped."""
+        j0, j1 = i0 - self._dk0, i1 - self._dk0
+        if len(self._dcnt) < j1:          # blocks at the very end without a detector frame
+            pad = np.zeros(j1 - len(self._dcnt))
+            self._dmax, self._dsum, self._dcnt = (np.concatenate([a, pad]) for a in
+                                                  (self._dmax, self._dsum, self._dcnt))
+        cnt = self._dcnt[j0:j1]
+        pause = self._dsum[j0:j1] >= DETECTOR_PAUSE_PROBABILITY * np.maximum(cnt, 1.0)
+        pause &= cnt > 0
+        pp = self._dmax[j0:j1] >= DETECTOR_PP_PROBABILITY
+        self._dmax, self._dsum, self._dcnt = self._dmax[j1:], self._dsum[j1:], self._dcnt[j1:]
+        self._dk0 = i1
+        return pause, pp
+
     def _run(self, samples16: np.ndarray, final: bool) -> tuple:
         """Advance the pipeline; returns (frame numbers (k,), FAPU (k, 5) int32, viseme (k, 4))."""
         net, past, future = self.net, self.net.past, self.net.future
         self.last_probabilities = np.zeros((0, spec.NUM_VISEMES)) if self._use_head else None
         f = self.fx.feed(samples16)
+        if self._det is not None:
+            self._feed_detector(samples16, final)
         if self._vad is not None:
             # the detector sees every sample (it keeps its own blocks, the same boundaries)
             speech = self._vad.feed(samples16)
@@ -177,6 +249,8 @@ class SpeechToFap:
                 self._feat, self._feat_pause = self._feat[keep:], self._feat_pause[keep:]
                 self._feat0 += keep
         out_upto = self._n_net if final else self._n_net - 1
+        if self._det is not None and not final:
+            out_upto = min(out_upto, self._ddone)       # frames wait for their detector blocks
         if out_upto <= self._n_out:
             return (np.zeros(0, np.int64), np.zeros((0, len(OUTPUT_FAPS)), np.int32),
                     np.zeros((0, NUM_VISEME_FIELDS), np.int32))
@@ -191,10 +265,19 @@ class SpeechToFap:
         normalised = postprocess.halved_to_normalised(smooth[:, :k])
         values = postprocess.normalised_to_fapu(normalised)
         pause = self._out_pause[i0 - self._out0:out_upto - self._out0]
+        press = None
+        if self._det is not None:
+            det_pause, press = self._detector_blocks(i0, out_upto)
+            values[det_pause] = 0
+            pause = pause | det_pause
         if not self.visemes:
             vis_fields = np.zeros((len(values), NUM_VISEME_FIELDS), np.int32)
         elif self._use_head:
             vis_fields = vis.fap1_from_probabilities(smooth[:, k:], pause, PP_MIN_PROBABILITY)
+            if press is not None:
+                press &= ~pause
+                vis_fields[press, 0] = vis.viseme_number("PP")
+                vis_fields[press, 2] = spec.high_level_field("viseme_blend").max
         else:
             vis_fields = vis.fap1_from_mouth(normalised, pause)
         self._n_out = out_upto
@@ -296,7 +379,7 @@ def blends_network(method: str, text=None, weights=None) -> bool:
 def blend_network(fps: float):
     """The network estimator whose frames ``auto`` combines: default weights, 16 kHz, with the
     viseme head (its PP probability adds /p b m/ closures: ``phonetic.NETWORK_PP_PROBABILITY``)."""
-    return SpeechToFap(None, fps, True, audio.TARGET_RATE)
+    return SpeechToFap(None, fps, True, audio.TARGET_RATE, detector=False)
 
 
 def speech_to_fap(path_or_array, rate: int | None = None, *, method: str = "auto", text=None,

@@ -153,3 +153,26 @@ def test_auto_with_the_detector_does_not_depend_on_the_chunk_size(monkeypatch):
         b = run(16000 * 6, max_stretch)
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
         assert np.any(a[1][:, JAW] > 0) and np.any(a[1][:, JAW] == 0)
+
+
+def test_the_streaming_detector_has_20_ms_frames_float32_and_no_chunk_dependence():
+    from fapkit.speech.estimator import STREAM_DETECTOR
+    d = bilabial.BilabialDetector(STREAM_DETECTOR)
+    assert d.hop == 320 and d.frame_s == pytest.approx(0.02) and d.dtype == np.float32
+    x = _voice(3.0)
+    t, p = bilabial.detect(x, STREAM_DETECTOR)
+    assert len(t) == bilabial.n_frames(len(x), 320)
+    assert np.allclose(np.diff(t), 0.02)
+    for step in (333, 16000):
+        d = bilabial.BilabialDetector(STREAM_DETECTOR)
+        parts = [d.feed(x[i:i + step]) for i in range(0, len(x), step)] + [d.flush()]
+        assert np.array_equal(np.concatenate([q[0] for q in parts]), t)
+        # to rounding: a matrix product's last bit can depend on how many rows it has
+        assert np.allclose(np.concatenate([q[1] for q in parts]), p, rtol=0, atol=1e-12)
+
+
+def test_float32_log_mel_is_the_float64_one_to_single_precision():
+    frames = np.random.default_rng(1).standard_normal((20, bilabial.WIN)) * 0.1
+    a = bilabial.log_mel(frames)
+    b = bilabial.log_mel(frames, np.float32)
+    assert b.dtype == np.float64 and np.allclose(a, b, atol=1e-4)

@@ -144,3 +144,49 @@ def test_weights_carry_their_run_time_settings():
     assert SpeechToFap(weights=net, pause_tau=0.05).pause_tau == 0.05
     paper = SpeechToFap(weights="paper")
     assert paper.pause_tau == 0.03 and paper._closure == 0.0 and paper.pauses == "energy"
+
+
+def test_the_streaming_detector_runs_for_networks_with_look_ahead_only():
+    from fapkit.speech.estimator import blend_network
+    assert SpeechToFap()._det is not None                 # the shipped default
+    assert SpeechToFap("paper")._det is None              # the paper's network stays the paper's
+    assert blend_network(30.0)._det is None               # auto runs its own detector
+    x = _speechy(16000 * 2, seed=3)
+    est = SpeechToFap("paper", detector=False)
+    assert speech_to_fap(x, 16000, weights="paper") == \
+        FapSequence.from_frames(est.feed(x) + est.flush(), 30.0)
+
+
+def test_the_detector_s_pauses_and_closures(monkeypatch):
+    from fapkit.speech import estimator, visemes
+    from test_speech_bilabial import _voice
+    x = _voice(3.0)
+    off = speech_to_fap(x, 16000, method="network", detector=False)
+    monkeypatch.setattr(estimator, "DETECTOR_PAUSE_PROBABILITY", 2.0)
+    monkeypatch.setattr(estimator, "DETECTOR_PP_PROBABILITY", 2.0)
+    assert speech_to_fap(x, 16000, method="network") == off        # never: the same frames
+    monkeypatch.setattr(estimator, "DETECTOR_PP_PROBABILITY", 0.0)  # always: FAP 1 PP
+    pp = speech_to_fap(x, 16000, method="network")
+    v1 = pp.viseme[:, 0]
+    not_pause = off.viseme[:, 0] != visemes.viseme_number("sil")
+    assert np.all(v1[not_pause] == visemes.viseme_number("PP"))
+    assert np.array_equal(pp.values, off.values)                   # open_jaw untouched
+    monkeypatch.setattr(estimator, "DETECTOR_PAUSE_PROBABILITY", 0.0)   # everywhere a pause
+    shut = speech_to_fap(x, 16000, method="network")
+    assert np.all(shut.values[1:-1] == 0)
+    assert np.all(shut.viseme[1:-1, 0] == visemes.viseme_number("sil"))
+
+
+def test_streaming_equals_batch_with_the_detector_s_decisions(monkeypatch):
+    from fapkit.speech import estimator
+    from test_speech_bilabial import _voice      # voiced: the network opens the mouth on it
+    monkeypatch.setattr(estimator, "DETECTOR_PP_PROBABILITY", 0.1)
+    monkeypatch.setattr(estimator, "DETECTOR_PAUSE_PROBABILITY", 0.3)
+    x = _voice(6.0)
+    batch = speech_to_fap(x, 16000, method="network")
+    off = speech_to_fap(x, 16000, method="network", detector=False)
+    changed = (batch.values != off.values).any(axis=1) | (batch.viseme != off.viseme).any(axis=1)
+    assert changed.sum() >= 10                                     # the detector did something
+    rng = np.random.default_rng(3)
+    for max_chunk in (50, 700, 9000):
+        assert _stream(SpeechToFap(), x, rng, max_chunk) == batch
