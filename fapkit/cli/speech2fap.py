@@ -33,8 +33,9 @@ _METHODS = (
     "p/b/m closed "
     "87-100 %. "
     "network: the paper's small network on energy + LPC, streaming with 2 frames of latency, "
-    "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only; on the same recordings r "
-    "0.64-0.84, pause frames neutral 84-98 %, p/b/m closed 49-70 % (tools/eval_speech.py, "
+    "over 1000x real time, FAPs 3, 6, 7, 12, 13 and FAP 1 only (with a small streaming "
+    "lip-closure and pause detector); on the same recordings r 0.64-0.84, pause frames "
+    "neutral 90-99 %, p/b/m closed 54-87 % (mean 70 %) (tools/eval_speech.py, "
     "seven real sets, 2026-12-18).")
 
 
