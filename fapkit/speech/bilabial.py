@@ -198,16 +198,26 @@ class BilabialDetector:
         self.norm = Normaliser(w["prior"])
         self._samples = np.zeros(0, np.float64)              # not yet framed
         n_in = self.layers[0][0].shape[1]
-        # inputs from the next output's first tap on; zeros before the start (as trained)
-        self._hist = np.zeros((self.reach - self.lookahead, n_in))
+        # each layer's input rows still needed by its next output ((taps - 1) * dilation of
+        # them); the first layer's start with zeros before the audio (as trained)
+        self._rows = [np.zeros((self.reach - self.lookahead, n_in))]
+        self._rows += [np.zeros((0, wt.shape[0])) for wt, _ in self.layers[:-2]]
         self._n_out = 0
         self._done = False
 
     def _network(self, x: np.ndarray) -> np.ndarray:
-        """Valid dilated convolutions over inputs (T, C) -> class probabilities (T - reach, 3)."""
-        for (wt, b), d in zip(self._taps[:-1], self.dilations):
+        """New input rows (T, C) -> class probabilities of the frames now complete (k, 3).
+
+        Dilated convolutions layer by layer, each on its kept rows plus the new ones, so a
+        frame is computed once however the audio is chunked."""
+        for i, ((wt, b), d) in enumerate(zip(self._taps[:-1], self.dilations)):
+            x = np.concatenate([self._rows[i], x])
             k = len(wt) // x.shape[1]
             n = len(x) - (k - 1) * d
+            if n <= 0:
+                self._rows[i] = x
+                return np.zeros((0, 3))
+            self._rows[i] = x[n:]
             # the k taps side by side, one matrix product (faster than k small ones)
             x = np.maximum(np.concatenate([x[j * d:j * d + n] for j in range(k)], axis=1) @ wt
                            + b, 0.0)
@@ -218,11 +228,7 @@ class BilabialDetector:
         return e / e.sum(axis=1, keepdims=True)
 
     def _run(self, inputs: np.ndarray) -> tuple:
-        self._hist = np.concatenate([self._hist, inputs])
-        if len(self._hist) <= self.reach:
-            return np.zeros(0), np.zeros((0, 3))
-        p = self._network(self._hist)
-        self._hist = self._hist[-self.reach:]
+        p = self._network(inputs)
         j = np.arange(self._n_out, self._n_out + len(p))
         self._n_out += len(p)
         return (j * self.hop + WIN / 2) / 16000.0, p
@@ -248,7 +254,7 @@ class BilabialDetector:
         if self._done:
             raise FapkitError("BilabialDetector: flush called twice")
         self._done = True
-        return self._run(np.zeros((self.lookahead, self._hist.shape[1])))
+        return self._run(np.zeros((self.lookahead, self._rows[0].shape[1])))
 
 
 def detect(x16, weights=None) -> tuple:
