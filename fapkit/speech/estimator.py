@@ -40,7 +40,7 @@ PP_MIN_PROBABILITY = 0.15
 
 #: The streaming lip-closure and pause detector (bilabial.py with ``weights/bilabial_stream.npz``:
 #: 20 ms frames, 16 channels, 40 ms of look-ahead, so it fits in the two frames of latency the
-#: network has anyway; about 0.1 s of CPU per 10 minutes). Networks with look-ahead use it
+#: network has anyway; about 0.15 s of CPU per 10 minutes). Networks with look-ahead use it
 #: (``detector="auto"``): a frame is neutral (FAPs 0, FAP 1 sil) where the block's mean P(pause)
 #: reaches DETECTOR_PAUSE_PROBABILITY, and FAP 1 says PP where the block's highest P(/p b m/)
 #: reaches DETECTOR_PP_PROBABILITY (open_jaw untouched). Chosen on Drascula val and its six
