@@ -14,10 +14,12 @@ The bands stop at 5 kHz, so band-limited game audio (what it was trained on, 11 
 and full-band recordings cover the same band, and the running mean takes out the microphone's
 colour. Other voices still look less like its training speech: at its threshold it hears 46 %
 of the /p b m/ of Drascula val but 13 % of those of the MFA recordings (model card). Everything
-is sequential per frame, so the probabilities do not depend on how the audio is cut into chunks.
+is sequential per frame, so how the audio is cut into chunks changes the probabilities only in
+their last bits (1e-12).
 
 The weights (``weights/bilabial.npz``) are made by ``tools/train_bilabial.py`` (torch, training
-only) from forced-aligned real speech; inference here is numpy (five matrix products a layer).
+only) from forced-aligned real speech; inference here is numpy (one matrix product a layer).
+``weights/bilabial_stream.npz`` is the network method's smaller one (20 ms frames, estimator.py).
 """
 from __future__ import annotations
 
@@ -76,8 +78,9 @@ def _window() -> np.ndarray:
 def log_mel(frames: np.ndarray, dtype=np.float64) -> np.ndarray:
     """Frames float (n, WIN) -> float64 (n, NMEL + 1): log mel energies and log power of the
     Hann-windowed frames; the FFT in ``dtype`` (float32: the streaming detector's, faster). The
-    rest is float64 whatever ``dtype``: float32 matrix products round differently for different
-    numbers of rows, and the frames must not depend on how the audio was chunked."""
+    rest is float64 whatever ``dtype``: a matrix product's rounding depends on its number of rows,
+    by about 1e-7 in float32 and 1e-14 in float64, and a threshold decision must not depend on
+    how the audio was chunked."""
     if np.dtype(dtype) == np.float64:
         spec = np.abs(np.fft.rfft(frames * _window(), NFFT)) ** 2
     else:
