@@ -16,7 +16,10 @@ spectral mean (the clean training speech's mean shape) and the provenance go to 
     python tools/train_bilabial.py /work/corpus/real_train:train --val /work/corpus/real_train:val \\
         --val /work/corpus/dev_val_reverb --val /work/corpus/dev_val_opus --val /work/corpus/dev_val_level-40
 
-About 5 minutes on 2 cores (2,200 training clips of 25 minutes with the copies).
+About 5 minutes on 2 cores (2,200 training clips of 25 minutes with the copies). The network
+method's streaming detector (``weights/bilabial_stream.npz``, estimator.py) is the same command
+with ``--hop 320 --hidden 16 --lookahead 2 --float32 -o fapkit/speech/weights/bilabial_stream.npz``
+(about 3 minutes).
 """
 from __future__ import annotations
 
