@@ -367,18 +367,10 @@ def block_db(x16: np.ndarray, n: int) -> np.ndarray:
 
 def keep_runs(mask: np.ndarray, min_frames: int) -> np.ndarray:
     """``mask`` with its runs of True shorter than ``min_frames`` cleared, bool (n,)."""
+    from fapkit.speech.phonetic import long_runs
     out = np.zeros(len(mask), bool)
-    i, n = 0, len(mask)
-    while i < n:
-        if mask[i]:
-            j = i
-            while j < n and mask[j]:
-                j += 1
-            if j - i >= min_frames:
-                out[i:j] = True
-            i = j
-        else:
-            i += 1
+    for i, j in long_runs(mask, min_frames):
+        out[i:j] = True
     return out
 
 

@@ -149,20 +149,17 @@ class EnergyGate:
         self._peaks = (self._peaks + [np.percentile(e, PEAK_PERCENTILE)])[-2:]
         floor, peak = min(self._floors), max(self._peaks)
         thr = max(floor + GATE_FLOOR_DB, peak - GATE_RELATIVE_DB, GATE_ABSOLUTE_DB)
-        quiet = e < thr
-        runs, k, n = [], 0, len(e)
         min_len = int(round(GATE_MIN_PAUSE_S * _phones.FRAME_RATE))
-        while k < n:
-            if quiet[k]:
-                j = k
-                while j < n and quiet[j]:
-                    j += 1
-                if j - k >= min_len:
-                    runs.append((offset + k / _phones.FRAME_RATE, offset + j / _phones.FRAME_RATE))
-                k = j
-            else:
-                k += 1
-        return runs
+        return [(offset + k / _phones.FRAME_RATE, offset + j / _phones.FRAME_RATE)
+                for k, j in long_runs(e < thr, min_len)]
+
+
+def long_runs(mask, min_len: int) -> list:
+    """The runs of True in ``mask`` at least ``min_len`` long: [(start, stop)], stop exclusive."""
+    edges = np.diff(np.concatenate([[0], np.asarray(mask, np.int8), [0]]))
+    starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    keep = stops - starts >= min_len
+    return list(zip(starts[keep].tolist(), stops[keep].tolist()))
 
 
 def apply_pauses(segments, pauses) -> list:
@@ -443,18 +440,8 @@ class PhoneticToFap:
         t, quiet = self._det_t[inside], self._det_q[inside] >= DETECTOR_PAUSE_PROBABILITY
         half = 0.5 * bilabial.FRAME_S
         min_len = int(round(DETECTOR_MIN_PAUSE_S / bilabial.FRAME_S))
-        runs, k = [], 0
-        while k < len(t):
-            if quiet[k]:
-                j = k
-                while j < len(t) and quiet[j]:
-                    j += 1
-                if j - k >= min_len:
-                    runs.append((max(a, t[k] - half), min(b, t[j - 1] + half)))
-                k = j
-            else:
-                k += 1
-        return runs
+        return [(max(a, t[k] - half), min(b, t[j - 1] + half))
+                for k, j in long_runs(quiet, min_len)]
 
     def _detector_frames(self, t: np.ndarray):
         """(times, P(/p b m/)) of the detector's frames within ``PP_REACH_S`` of frame times

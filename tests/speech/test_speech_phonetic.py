@@ -363,3 +363,11 @@ def test_the_boosted_lm_file_is_written_again_when_it_has_gone():
     again = phones._boosted_lm_file(source, 1.0)
     assert os.path.exists(again)
     assert phones.Recogniser("allphone").phones(np.zeros(16000, np.int16)) == [(0.0, 1.0, "sil")]
+
+
+def test_long_runs_are_the_runs_of_true_at_least_that_long():
+    q = np.array([1, 1, 0, 1, 1, 1, 0, 0, 1], bool)
+    assert phonetic.long_runs(q, 2) == [(0, 2), (3, 6)]
+    assert phonetic.long_runs(q, 3) == [(3, 6)]
+    assert phonetic.long_runs(q, 1) == [(0, 2), (3, 6), (8, 9)]
+    assert phonetic.long_runs(np.zeros(0, bool), 1) == []
