@@ -144,11 +144,11 @@ class SpeechToFap:
         self._clips = audio.ClipCounter(self._source)
         if detector == "auto":
             detector = self.net.future >= 1
-        # the detector's per-block statistics, blocks _dk0 ...: highest P(/p b m/), summed
-        # P(pause) and frame count; _ddone blocks have all their frames
+        # the detector's statistics of blocks _dk0 ..., columns: highest P(/p b m/), summed
+        # P(pause), frame count; _ddone blocks have all their frames
         self._det = bilabial.BilabialDetector(STREAM_DETECTOR) if detector else None
         self._dk0, self._ddone = 0, 0
-        self._dmax, self._dsum, self._dcnt = np.zeros(0), np.zeros(0), np.zeros(0)
+        self._dstat = np.zeros((0, 3))
 
     @property
     def latency_frames(self) -> int:
@@ -172,31 +172,27 @@ class SpeechToFap:
         n = int((centre[-1] + self._det.hop) * self.fps / audio.TARGET_RATE) + 2 - self._dk0
         b = block_boundaries(self._dk0, self._dk0 + n, self.fps, audio.TARGET_RATE)
         k = np.searchsorted(b, centre, side="right") - 1
-        if len(self._dmax) < n:
-            pad = n - len(self._dmax)
-            self._dmax = np.concatenate([self._dmax, np.zeros(pad)])
-            self._dsum = np.concatenate([self._dsum, np.zeros(pad)])
-            self._dcnt = np.concatenate([self._dcnt, np.zeros(pad)])
-        np.maximum.at(self._dmax, k, p[:, bilabial.BILABIAL])
-        np.add.at(self._dsum, k, p[:, bilabial.PAUSE])
-        np.add.at(self._dcnt, k, 1.0)
+        self._grow_detector_blocks(n)
+        np.maximum.at(self._dstat[:, 0], k, p[:, bilabial.BILABIAL])
+        np.add.at(self._dstat[:, 1], k, p[:, bilabial.PAUSE])
+        np.add.at(self._dstat[:, 2], k, 1.0)
         if not final:
             # a block is complete once the next frame would be centred past its end
             self._ddone = self._dk0 + int(np.searchsorted(b[1:], centre[-1] + self._det.hop,
                                                           side="right"))
 
+    def _grow_detector_blocks(self, n: int) -> None:
+        """Rows for at least ``n`` blocks from _dk0 (zeros: no detector frame yet)."""
+        if len(self._dstat) < n:
+            self._dstat = np.concatenate([self._dstat, np.zeros((n - len(self._dstat), 3))])
+
     def _detector_blocks(self, i0: int, i1: int) -> tuple:
         """(pause, PP) bool (i1 - i0,) of output frames i0 .. i1 - 1; older blocks dropped."""
-        j0, j1 = i0 - self._dk0, i1 - self._dk0
-        if len(self._dcnt) < j1:          # blocks at the very end without a detector frame
-            pad = np.zeros(j1 - len(self._dcnt))
-            self._dmax, self._dsum, self._dcnt = (np.concatenate([a, pad]) for a in
-                                                  (self._dmax, self._dsum, self._dcnt))
-        cnt = self._dcnt[j0:j1]
-        pause = self._dsum[j0:j1] >= DETECTOR_PAUSE_PROBABILITY * np.maximum(cnt, 1.0)
-        pause &= cnt > 0
-        pp = self._dmax[j0:j1] >= DETECTOR_PP_PROBABILITY
-        self._dmax, self._dsum, self._dcnt = self._dmax[j1:], self._dsum[j1:], self._dcnt[j1:]
+        self._grow_detector_blocks(i1 - self._dk0)   # the last blocks may have no frame
+        most, total, count = self._dstat[i0 - self._dk0:i1 - self._dk0].T
+        pause = (total >= DETECTOR_PAUSE_PROBABILITY * np.maximum(count, 1.0)) & (count > 0)
+        pp = most >= DETECTOR_PP_PROBABILITY
+        self._dstat = self._dstat[i1 - self._dk0:]
         self._dk0 = i1
         return pause, pp
 
