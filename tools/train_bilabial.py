@@ -53,9 +53,8 @@ def frame_classes(phones, n: int, hop: int = bilabial.HOP) -> np.ndarray:
 
 
 def raw_features(x: np.ndarray, hop: int = bilabial.HOP) -> np.ndarray:
-    n = bilabial.n_frames(len(x), hop)
-    idx = np.arange(bilabial.WIN)[None, :] + hop * np.arange(n)[:, None]
-    return bilabial.log_mel(np.asarray(x, np.float64)[idx])
+    """The detector's log-mel frames of a clip (float64, as the shipped 10 ms detector)."""
+    return bilabial.log_mel(bilabial.frames(np.asarray(x, np.float64), hop))
 
 
 def load_set(spec_: str, copies: int = 0, rng=None, rooms=None, log=print,

@@ -105,6 +105,14 @@ def n_frames(n_samples: int, hop: int = HOP) -> int:
     return 0 if n_samples < WIN else 1 + (n_samples - WIN) // hop
 
 
+def frames(x16: np.ndarray, hop: int = HOP) -> np.ndarray:
+    """The whole windows of ``x16``, every ``hop`` samples: a view (n_frames, WIN)."""
+    n = n_frames(len(x16), hop)
+    if n == 0:
+        return np.zeros((0, WIN), np.asarray(x16).dtype)
+    return np.lib.stride_tricks.sliding_window_view(x16, WIN)[:n * hop:hop]
+
+
 class Normaliser:
     """The running spectral-shape mean and level peak (module doc); state carries over feeds."""
 
@@ -243,13 +251,12 @@ class BilabialDetector:
         if self._done:
             raise FapkitError("BilabialDetector: feed after flush; make a new detector")
         s = np.concatenate([self._samples, np.asarray(x16, np.float64).reshape(-1)])
-        n = n_frames(len(s), self.hop)
-        if n == 0:
+        windows = frames(s, self.hop)
+        if len(windows) == 0:
             self._samples = s
             return np.zeros(0), np.zeros((0, 3))
-        frames = np.lib.stride_tricks.sliding_window_view(s, WIN)[:n * self.hop:self.hop]
-        raw = log_mel(frames, self.dtype)
-        self._samples = s[n * self.hop:]
+        raw = log_mel(windows, self.dtype)
+        self._samples = s[len(windows) * self.hop:]
         return self._run(self.norm(raw))
 
     def flush(self) -> tuple:

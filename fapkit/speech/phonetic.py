@@ -405,9 +405,9 @@ class PhoneticToFap:
         self._net0 = 0
         self._pp_reach = int(np.ceil(PP_REACH_S * self.fps)) + 1    # frames
         self.detector = bilabial.BilabialDetector() if network is not None else None
-        self._det_t = np.zeros(0)                   # the detector's frame times (s),
-        self._det_p = np.zeros(0)                   # P(/p b m/) and P(pause), from the
-        self._det_q = np.zeros(0)                   # frames not yet behind every frame
+        self._det_t = np.zeros(0)                   # the detector's frame times (s) and
+        self._det_p = np.zeros((0, 3))              # probabilities, of the frames not yet
+                                                    # behind every frame
 
     def _feed_network(self, x, final: bool) -> None:
         if self.network is None:
@@ -428,8 +428,7 @@ class PhoneticToFap:
             return
         t, p = self.detector.flush() if final else self.detector.feed(x)
         self._det_t = np.concatenate([self._det_t, t])
-        self._det_p = np.concatenate([self._det_p, p[:, bilabial.BILABIAL]])
-        self._det_q = np.concatenate([self._det_q, p[:, bilabial.PAUSE]])
+        self._det_p = np.concatenate([self._det_p, p])
 
     def _detector_pauses(self, a: float, b: float) -> list:
         """Runs of >= DETECTOR_MIN_PAUSE_S of the detector's frames centred in [a, b) s whose
@@ -437,7 +436,8 @@ class PhoneticToFap:
         if self.detector is None:
             return []
         inside = (self._det_t >= a) & (self._det_t < b)
-        t, quiet = self._det_t[inside], self._det_q[inside] >= DETECTOR_PAUSE_PROBABILITY
+        t = self._det_t[inside]
+        quiet = self._det_p[inside, bilabial.PAUSE] >= DETECTOR_PAUSE_PROBABILITY
         half = 0.5 * bilabial.FRAME_S
         min_len = int(round(DETECTOR_MIN_PAUSE_S / bilabial.FRAME_S))
         return [(max(a, t[k] - half), min(b, t[j - 1] + half))
@@ -450,10 +450,9 @@ class PhoneticToFap:
             return None
         keep = (self._det_t >= t[0] - PP_REACH_S - bilabial.FRAME_S) & \
                (self._det_t <= t[-1] + PP_REACH_S + bilabial.FRAME_S)
-        out = (self._det_t[keep], self._det_p[keep])
+        out = (self._det_t[keep], self._det_p[keep, bilabial.BILABIAL])
         later = self._det_t >= t[-1] - PP_REACH_S - bilabial.FRAME_S
         self._det_t, self._det_p = self._det_t[later], self._det_p[later]
-        self._det_q = self._det_q[later]
         return out
 
     def _network_frames(self, k0: int, k1: int):

@@ -121,9 +121,9 @@ def test_the_detector_s_pause_runs_become_pauses(monkeypatch):
     est = phonetic.PhoneticToFap(recogniser=phones.Recogniser(), network=None)
     est.detector = bilabial.BilabialDetector()            # as auto has it
     est._det_t = (np.arange(100) * bilabial.HOP + bilabial.WIN / 2) / 16000
-    est._det_q = np.zeros(100)
-    est._det_q[20:35] = phonetic.DETECTOR_PAUSE_PROBABILITY     # 150 ms: a pause
-    est._det_q[50:55] = 1.0                                      # 50 ms: too short
+    est._det_p = np.zeros((100, 3))
+    est._det_p[20:35, bilabial.PAUSE] = phonetic.DETECTOR_PAUSE_PROBABILITY  # 150 ms: a pause
+    est._det_p[50:55, bilabial.PAUSE] = 1.0                                  # 50 ms: too short
     runs = est._detector_pauses(0.0, 1.0)
     assert len(runs) == 1
     a, b = runs[0]
@@ -176,3 +176,10 @@ def test_float32_log_mel_is_the_float64_one_to_single_precision():
     a = bilabial.log_mel(frames)
     b = bilabial.log_mel(frames, np.float32)
     assert b.dtype == np.float64 and np.allclose(a, b, atol=1e-4)
+
+
+def test_frames_of_audio_shorter_than_a_window_are_none():
+    assert bilabial.frames(np.zeros(bilabial.WIN - 1)).shape == (0, bilabial.WIN)
+    d = bilabial.BilabialDetector()
+    t, p = d.feed(np.zeros(100))
+    assert len(t) == 0 and p.shape == (0, 3)
